@@ -1,0 +1,775 @@
+"""The fixed-point DSL: Python code that builds the IR of ``ir`` by running.
+
+A program is written as ordinary Python over :class:`Sig` values (operators ``+ - * /``,
+unary ``-``, ``abs``, comparisons) and the functions of this module (``minimum``, ``maximum``,
+``limit``, ``select``, ``sqrt`` ...). Every operation creates an IR node whose Q format and
+range come from the range analysis of its operands at once (interval arithmetic on the raw
+integers), so a program is analysed as it is built:
+
+* derived nodes get the most fraction bits their interval allows (never more than the exact
+  result needs: an add of Q10 and Q12 is Q12, a product of Q10 and Q12 at most Q22);
+* products on a 32-bit target get operand pre-scalings chosen so that the 32-bit product
+  cannot overflow, balancing the bits kept of each operand (a constant operand is re-quantised
+  instead, at no run-time cost);
+* quotients get a numerator up-scaling and a divisor down-scaling that keep about half of
+  the 31 bits in each; a divisor whose interval contains zero is refused (``RangeError``);
+* ``Sig.clamp`` and states declare a narrower range: where the analysed interval exceeds it,
+  the node becomes a *saturation site* (``ir`` module docstring), listed by ``analysis``.
+
+Each node also gets ``err``, a bound on its distance from the same program evaluated in exact
+real arithmetic (``analysis`` explains the rules), so the quantisation error of every output
+is known before the program runs.
+
+Usage::
+
+    p = ProgramBuilder("pid", target=S7_1200)
+    x = p.input("X", -1000.0, 1000.0, frac=4, unit="m", doc="GNSS X")
+    with p.block("SpeedLoop", source="firmware_model/reference/pid.py", equations="§5"):
+        s = p.state("int_v", -10.0, 10.0)
+        s.next((s + x * p.const(0.01)).clamp(-10.0, 10.0))
+    p.output("tau_L", ...)
+    prog = p.finish()
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Sequence
+
+from firmware_model.fixed.ir import (
+    BOOL,
+    DINT_MAX,
+    MAX_SHIFT,
+    Block,
+    FixedPointError,
+    Node,
+    Op,
+    Program,
+    QType,
+    RangeError,
+    State,
+    Table,
+    TableFormatError,
+    frac_for,
+    scale,
+    trunc_div,
+)
+
+__all__ = ["ProgramBuilder", "Sig", "StateSig", "TableRef", "minimum", "maximum", "limit",
+           "select", "sqrt", "divide", "absolute", "to_int", "as_bool_int", "land", "lor", "lnot"]
+
+#: Constants keep up to this many fraction bits (they are re-quantised where they are used).
+MAX_CONST_FRAC = 60
+
+_REL = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "=", "ne": "<>"}
+
+
+def _rq(x: float, frac: int) -> int:
+    """Round a real to the nearest raw integer at ``frac`` (ties away from zero)."""
+    v = x * 2.0**frac
+    return int(math.copysign(math.floor(abs(v) + 0.5), v))
+
+
+def _isqrt(n: int) -> int:
+    return math.isqrt(n)
+
+
+def _lsb(q: int) -> float:
+    return 2.0**-q
+
+
+class Sig:
+    """A signal of the program under construction (wraps one IR node)."""
+
+    __slots__ = ("node", "b")
+
+    def __init__(self, node: Node, builder: ProgramBuilder):
+        self.node = node
+        self.b = builder
+
+    # -- introspection --
+    @property
+    def type(self):
+        return self.node.type
+
+    @property
+    def frac(self) -> int:
+        return self.node.type.frac
+
+    @property
+    def real_range(self) -> tuple[float, float]:
+        t = self.node.type
+        return (t.lo * 2.0**-t.frac, t.hi * 2.0**-t.frac)
+
+    def named(self, name: str) -> Sig:
+        """Give the node a name (kept as the variable name in the generated code)."""
+        self.node.name = name
+        return self
+
+    # -- arithmetic --
+    def _coerce(self, other) -> Sig:
+        if isinstance(other, Sig):
+            return other
+        if isinstance(other, (int, float)):
+            return self.b.const(float(other))
+        return NotImplemented
+
+    def __add__(self, other):
+        o = self._coerce(other)
+        return NotImplemented if o is NotImplemented else self.b._addsub(Op.ADD, self, o)
+
+    def __radd__(self, other):
+        return self._coerce(other).__add__(self)
+
+    def __sub__(self, other):
+        o = self._coerce(other)
+        return NotImplemented if o is NotImplemented else self.b._addsub(Op.SUB, self, o)
+
+    def __rsub__(self, other):
+        return self._coerce(other).__sub__(self)
+
+    def __mul__(self, other):
+        o = self._coerce(other)
+        return NotImplemented if o is NotImplemented else self.b._mul(self, o)
+
+    def __rmul__(self, other):
+        return self._coerce(other).__mul__(self)
+
+    def __truediv__(self, other):
+        o = self._coerce(other)
+        return NotImplemented if o is NotImplemented else self.b._div(self, o)
+
+    def __rtruediv__(self, other):
+        return self._coerce(other).__truediv__(self)
+
+    def __neg__(self):
+        return self.b._unary(Op.NEG, self)
+
+    def __abs__(self):
+        return self.b._unary(Op.ABS, self)
+
+    # -- comparisons (BOOL signals) --
+    def _cmp(self, rel, other):
+        o = self._coerce(other)
+        return self.b._cmp(rel, self, o)
+
+    def __lt__(self, other):
+        return self._cmp("lt", other)
+
+    def __le__(self, other):
+        return self._cmp("le", other)
+
+    def __gt__(self, other):
+        return self._cmp("gt", other)
+
+    def __ge__(self, other):
+        return self._cmp("ge", other)
+
+    def eq(self, other):
+        return self._cmp("eq", other)
+
+    def ne(self, other):
+        return self._cmp("ne", other)
+
+    # Booleans
+    def __and__(self, other):
+        return self.b._bool(Op.AND, self, other)
+
+    def __or__(self, other):
+        return self.b._bool(Op.OR, self, other)
+
+    def __invert__(self):
+        return self.b._bool(Op.NOT, self)
+
+    __hash__ = object.__hash__
+
+    def clamp(self, lo: float, hi: float, frac: int | None = None) -> Sig:
+        """Declare the real range [lo, hi]: a saturation site where the analysed interval
+        exceeds it (the value saturates and the overflow bit latches)."""
+        return self.b._cast(self, lo, hi, frac)
+
+    def to(self, frac: int) -> Sig:
+        """Rescale to ``frac`` fraction bits, keeping the analysed range (no saturation)."""
+        lo, hi = self.real_range
+        return self.b._cast(self, lo, hi, frac, declared=False)
+
+    def __repr__(self) -> str:
+        return f"Sig({self.node.text()})"
+
+    def __bool__(self):
+        raise FixedPointError("a Sig has no Python truth value; use select() for a choice "
+                              "that depends on a signal")
+
+
+class StateSig(Sig):
+    """The value of a state at the start of the scan; ``next`` sets its value for the next."""
+
+    __slots__ = ("state",)
+
+    def __init__(self, node: Node, builder: ProgramBuilder, state: State):
+        super().__init__(node, builder)
+        self.state = state
+
+    def next(self, value: Sig) -> None:
+        st = self.state
+        if st.next is not None:
+            raise FixedPointError(f"state {st.name!r}: next value set twice")
+        if st.type.is_bool:
+            if not value.node.is_bool:
+                raise FixedPointError(f"state {st.name!r} is BOOL, got {value.node.text()}")
+            node = value.node
+        else:
+            lo, hi = st.type.lo * 2.0**-st.type.frac, st.type.hi * 2.0**-st.type.frac
+            node = self.b._cast(value, lo, hi, st.type.frac, what=f"next value of {st.name}").node
+        if st.block is not None and node.block is not st.block and node.block is not None:
+            # a value computed in an earlier block is passed in as an input: fine
+            if self.b._block_index(node.block) > self.b._block_index(st.block):
+                raise FixedPointError(f"state {st.name!r} of block {st.block.name!r} cannot "
+                                      f"take a value of the later block {node.block.name!r}")
+        st.next = node
+
+
+class TableRef:
+    """A constant table; ``t[i]`` looks an element up with an integer signal ``i``."""
+
+    def __init__(self, table: Table, builder: ProgramBuilder, shape: tuple[int, ...]):
+        self.table = table
+        self.b = builder
+        self.shape = shape
+
+    def __getitem__(self, index: Sig) -> Sig:
+        return self.b._lookup(self.table, index)
+
+
+class ProgramBuilder:
+    """Builds one :class:`ir.Program` (see the module docstring)."""
+
+    def __init__(self, name: str, target, doc: str = ""):
+        self.prog = Program(name=name, target=target, doc=doc)
+        self.target = target
+        self._block: Block | None = None
+        self._closed_blocks: set[str] = set()
+        self._names: set[str] = set()
+        self._const_cache: dict[tuple[int, int], Node] = {}
+
+    # -- structure ---------------------------------------------------------------------
+    @contextlib.contextmanager
+    def block(self, name: str, doc: str = "", source: str = "", equations: str = ""):
+        """Nodes created inside belong to the block ``name`` (one FUNCTION_BLOCK)."""
+        if self._block is not None:
+            raise FixedPointError(f"block {name!r} opened inside block {self._block.name!r}")
+        if name in self._closed_blocks:
+            raise FixedPointError(f"block {name!r} is already closed; a block is written once")
+        blk = Block(name=name, doc=doc, source=source, equations=equations)
+        self.prog.blocks.append(blk)
+        self._block = blk
+        try:
+            yield blk
+        finally:
+            self._block = None
+            self._closed_blocks.add(name)
+
+    def _block_index(self, blk: Block) -> int:
+        return self.prog.blocks.index(blk)
+
+    def _new(self, op: Op, args, qtype, attrs=None, interval=None, err=0.0, site=False,
+             block=True) -> Node:
+        if not isinstance(qtype, type(BOOL)) and not qtype.is_bool:
+            lo, hi = interval if interval is not None else (qtype.lo, qtype.hi)
+            if lo < -DINT_MAX or hi > DINT_MAX:
+                raise RangeError(f"{op.value}: intermediate [{lo}, {hi}] exceeds 32 bits")
+        n = Node(id=len(self.prog.nodes), op=op, args=tuple(args), type=qtype,
+                 block=self._block if block else None, attrs=dict(attrs or {}),
+                 interval=interval if interval is not None else (qtype.lo, qtype.hi),
+                 err=float(err))
+        if site:
+            n.site = len(self.prog.sites)
+            self.prog.sites.append(n)
+        self.prog.nodes.append(n)
+        if n.block is not None:
+            n.block.nodes.append(n)
+        return n
+
+    def _sig(self, node: Node) -> Sig:
+        return Sig(node, self)
+
+    def _unique(self, name: str) -> str:
+        if name in self._names:
+            raise FixedPointError(f"name {name!r} used twice")
+        self._names.add(name)
+        return name
+
+    # -- leaves --------------------------------------------------------------------------
+    def input(self, name: str, lo: float, hi: float, frac: int = 0, unit: str = "",
+              doc: str = "") -> Sig:
+        """A process-image input (DINT) whose real value is raw * 2**-frac, declared in
+        [lo, hi]; the input stage saturates to the range and flags (a saturation site)."""
+        if self._block is not None:
+            raise FixedPointError("inputs are declared outside blocks")
+        t = QType.from_real(lo, hi, frac)
+        n = self._new(Op.INPUT, (), t, {"name": self._unique(name), "unit": unit, "doc": doc},
+                      interval=(-DINT_MAX, DINT_MAX), site=True, block=False)
+        self.prog.inputs.append(n)
+        return self._sig(n)
+
+    def bool_input(self, name: str, doc: str = "") -> Sig:
+        if self._block is not None:
+            raise FixedPointError("inputs are declared outside blocks")
+        n = self._new(Op.INPUT, (), BOOL, {"name": self._unique(name), "unit": "", "doc": doc},
+                      block=False)
+        self.prog.inputs.append(n)
+        return self._sig(n)
+
+    def output(self, name: str, value: Sig, doc: str = "") -> None:
+        self._unique(name)
+        self.prog.outputs.append((name, value.node, doc))
+
+    def const(self, value: float, frac: int | None = None) -> Sig:
+        """A constant, quantised once (rounded to nearest) at ``frac`` (default: the most
+        fraction bits that fit, at most 30 beyond the value's own bits)."""
+        if not math.isfinite(value):
+            raise RangeError(f"constant {value!r} is not finite")
+        if frac is None:
+            frac = frac_for(abs(value), cap=MAX_CONST_FRAC) if value != 0.0 else 0
+        raw = _rq(value, frac)
+        if abs(raw) > DINT_MAX:
+            raise RangeError(f"constant {value!r} does not fit a DINT at frac {frac}")
+        key = (raw, frac, id(self._block))
+        if key in self._const_cache:
+            return self._sig(self._const_cache[key])
+        n = self._new(Op.CONST, (), QType(frac, raw, raw),
+                      {"value": raw, "error": abs(raw * 2.0**-frac - value), "real": value},
+                      err=abs(raw * 2.0**-frac - value))
+        self._const_cache[key] = n
+        return self._sig(n)
+
+    def state(self, name: str, lo: float = 0.0, hi: float = 0.0, init: float | bool = 0.0,
+              frac: int | None = None, doc: str = "", boolean: bool = False,
+              program_level: bool = False) -> StateSig:
+        """A state with declared range [lo, hi] (1 bit of headroom is added to the format
+        when ``frac`` is not given). ``program_level``: a delay across blocks, owned by the
+        top-level block; otherwise owned by the current block and used only inside it."""
+        owner = None if program_level else self._block
+        if not program_level and owner is None:
+            raise FixedPointError(f"state {name!r}: declare it inside a block or with "
+                                  f"program_level=True")
+        if boolean:
+            t = BOOL
+            init_raw = int(bool(init))
+        else:
+            if frac is None:
+                frac = frac_for(2.0 * max(abs(lo), abs(hi)))
+            t = QType.from_real(lo, hi, frac)
+            init_raw = _rq(float(init), frac)
+            if not (t.lo <= init_raw <= t.hi):
+                raise RangeError(f"state {name!r}: init {init!r} outside [{lo!r}, {hi!r}]")
+        st = State(name=self._unique(name), type=t, init=init_raw, block=owner, doc=doc)
+        st._index = len(self.prog.states)
+        self.prog.states.append(st)
+        if owner is not None:
+            owner.states.append(st)
+        err = 0.0 if t.is_bool else 0.5 * _lsb(t.frac)
+        n = self._new(Op.STATE, (), t, {"state": st}, err=err, block=not program_level)
+        st.read = n
+        return StateSig(n, self, st)
+
+    def table(self, name: str, values: Sequence[float], frac: int | None = None,
+              lo: float | None = None, hi: float | None = None, doc: str = "",
+              source: str = "", shape: tuple[int, ...] | None = None) -> TableRef:
+        """A constant table of reals quantised at ``frac`` (default: from their magnitude or
+        the declared range [lo, hi]). A value outside the declared range, or that does not
+        fit the Q format, is refused with a message naming the table and the value."""
+        vals = [float(v) for v in values]
+        if not vals:
+            raise TableFormatError(f"table {name!r} is empty")
+        for k, v in enumerate(vals):
+            if not math.isfinite(v):
+                raise TableFormatError(f"table {name!r}: entry {k} is {v!r}")
+        mag = max(abs(v) for v in vals)
+        if lo is None:
+            lo, hi = -mag, mag
+        for k, v in enumerate(vals):
+            if not (lo <= v <= hi):
+                raise TableFormatError(f"table {name!r}: entry {k} = {v!r} is outside its "
+                                       f"declared range [{lo!r}, {hi!r}]")
+        if frac is None:
+            frac = frac_for(max(abs(lo), abs(hi)), cap=30)
+        raws = []
+        for k, v in enumerate(vals):
+            r = _rq(v, frac)
+            if abs(r) > DINT_MAX:
+                raise TableFormatError(f"table {name!r}: entry {k} = {v!r} does not fit Q{frac}"
+                                       f" (|raw| {abs(r)} > {DINT_MAX})")
+            raws.append(r)
+        err = max(abs(r * 2.0**-frac - v) for r, v in zip(raws, vals))
+        t = QType(frac, min(raws), max(raws))
+        tab = Table(name=self._unique(name), type=t, values=tuple(raws), error=err, doc=doc,
+                    source=source, real=tuple(vals))
+        self.prog.tables.append(tab)
+        return TableRef(tab, self, shape or (len(vals),))
+
+    # -- typing helpers -------------------------------------------------------------------
+    def _fit(self, mag_real: float, natural: int) -> int:
+        return min(natural, frac_for(mag_real))
+
+    @staticmethod
+    def _scaled(node: Node, q: int) -> tuple[int, int]:
+        d = q - node.type.frac
+        return scale(node.type.lo, d), scale(node.type.hi, d)
+
+    @staticmethod
+    def _trunc_err(node: Node, q: int) -> float:
+        return _lsb(q) if node.type.frac > q else 0.0
+
+    def _check_shift(self, d: int, what: str) -> None:
+        limit = 62 if getattr(self.target, "allow_lint", False) else MAX_SHIFT
+        if abs(d) > limit:
+            raise RangeError(f"{what}: a scaling by 2**{d} is beyond the {limit}-bit literal "
+                             f"range; give the operands closer formats")
+
+    def _finish_numeric(self, op, args, q, interval, err, attrs=None) -> Sig:
+        lo, hi = interval
+        return self._sig(self._new(op, args, QType(q, lo, hi), attrs, interval=interval,
+                                   err=err))
+
+    # -- operations ------------------------------------------------------------------------
+    def _numeric(self, *sigs: Sig) -> None:
+        for s in sigs:
+            if s.node.is_bool:
+                raise FixedPointError(f"numeric operation on a BOOL: {s.node.text()}")
+
+    def _addsub(self, op: Op, a: Sig, b: Sig) -> Sig:
+        self._numeric(a, b)
+        na, nb = a.node, b.node
+        ra, rb = a.real_range, b.real_range
+        if op is Op.ADD:
+            rlo, rhi = ra[0] + rb[0], ra[1] + rb[1]
+        else:
+            rlo, rhi = ra[0] - rb[1], ra[1] - rb[0]
+        nat = max(n.type.frac for n in (na, nb) if n.op is not Op.CONST) \
+            if (na.op is not Op.CONST or nb.op is not Op.CONST) else max(na.type.frac,
+                                                                         nb.type.frac)
+        q = self._fit(max(abs(rlo), abs(rhi)), nat)
+        while True:
+            na, nb = self._requant(a.node, q), self._requant(b.node, q)
+            self._check_shift(q - na.type.frac, "add")
+            self._check_shift(q - nb.type.frac, "add")
+            alo, ahi = self._scaled(na, q)
+            blo, bhi = self._scaled(nb, q)
+            lo, hi = (alo + blo, ahi + bhi) if op is Op.ADD else (alo - bhi, ahi - blo)
+            if max(-lo, hi) <= DINT_MAX:
+                break
+            q -= 1
+        err = na.err + nb.err + self._trunc_err(na, q) + self._trunc_err(nb, q)
+        return self._finish_numeric(op, (na, nb), q, (lo, hi), err)
+
+    def _unary(self, op: Op, a: Sig) -> Sig:
+        self._numeric(a)
+        n = a.node
+        lo, hi = n.type.lo, n.type.hi
+        if op is Op.NEG:
+            lo, hi = -hi, -lo
+        elif op is Op.ABS:
+            lo, hi = (lo, hi) if lo >= 0 else ((-hi, -lo) if hi <= 0 else (0, max(-lo, hi)))
+        return self._finish_numeric(op, (n,), n.type.frac, (lo, hi), n.err)
+
+    def _mul(self, a: Sig, b: Sig) -> Sig:
+        self._numeric(a, b)
+        # put a constant second
+        if a.node.op is Op.CONST and b.node.op is not Op.CONST:
+            a, b = b, a
+        na, nb = a.node, b.node
+        qa, qb = na.type.frac, nb.type.frac
+        ma, mb = na.type.mag * 2.0**-qa, nb.type.mag * 2.0**-qb
+        q = self._fit(ma * mb, qa + qb)
+        lint = getattr(self.target, "allow_lint", False)
+        b_const = nb.op is Op.CONST
+        while True:
+            S = qa + qb - q
+            if lint:
+                sa, sb, post = 0, 0, S
+                nb2 = nb
+            else:
+                bits_a = max(na.type.mag.bit_length(), 1)
+                bits_b = max(nb.type.mag.bit_length(), 1)
+                sa = max(0, min(S, round((S + bits_a - bits_b) / 2)))
+                sb = S - sa
+                post = 0
+                nb2 = nb
+                if b_const and sb:
+                    real = nb.attrs["real"]
+                    nb2 = self.const(real, qb - sb).node
+                    sb = 0
+            alo, ahi = scale(na.type.lo, -sa), scale(na.type.hi, -sa)
+            blo, bhi = scale(nb2.type.lo, -sb), scale(nb2.type.hi, -sb)
+            prods = (alo * blo, alo * bhi, ahi * blo, ahi * bhi)
+            plo, phi = min(prods), max(prods)
+            lim = (2**63 - 1) if lint else DINT_MAX
+            if max(-plo, phi) <= lim:
+                lo, hi = scale(plo, -post), scale(phi, -post)
+                if max(-lo, hi) <= DINT_MAX:
+                    break
+            q -= 1
+        self._check_shift(-sa, "mul")
+        self._check_shift(-sb, "mul")
+        self._check_shift(-post, "mul")
+        # error: operand errors through the product, plus the truncations
+        da = na.err + (_lsb(qa - sa) if sa else 0.0)
+        db = nb2.err + (_lsb(nb2.type.frac - sb) if sb else 0.0)
+        err = mb * da + ma * db + da * db + (_lsb(q) if post else 0.0)
+        attrs = {"pre": (sa, sb), "post": post}
+        return self._finish_numeric(Op.MUL, (na, nb2), q, (lo, hi), err, attrs)
+
+    def _div(self, a: Sig, b: Sig, out: tuple[float, float] | None = None) -> Sig:
+        self._numeric(a, b)
+        na, nb = a.node, b.node
+        if nb.type.lo <= 0 <= nb.type.hi:
+            raise RangeError(f"division by a signal whose range [{b.real_range[0]:.6g}, "
+                             f"{b.real_range[1]:.6g}] contains zero ({nb.text()}); guard it "
+                             f"with maximum()/limit() first")
+        qa, qb = na.type.frac, nb.type.frac
+        ma = na.type.mag * 2.0**-qa
+        bmin = min(abs(nb.type.lo), abs(nb.type.hi)) * 2.0**-qb
+        mq = ma / bmin if out is None else max(abs(out[0]), abs(out[1]))
+        lint = getattr(self.target, "allow_lint", False)
+        # about 15 bits for the quotient on 32-bit targets (the divisor keeps the rest)
+        q = frac_for(mq) - (0 if lint else 15)
+        q = min(q, 40)
+        amag = max(na.type.mag, 1)
+        nlimit = (2**62) if lint else DINT_MAX
+        while True:
+            D = q - qa + qb
+            m_max = int(math.floor(math.log2(nlimit / amag)))
+            if D <= m_max:
+                m, k = D, 0
+            else:
+                m, k = m_max, D - m_max
+            blo, bhi = scale(nb.type.lo, -k), scale(nb.type.hi, -k)
+            if min(abs(blo), abs(bhi)) >= 1 and (blo > 0 or bhi < 0):
+                alo, ahi = scale(na.type.lo, m), scale(na.type.hi, m)
+                qs = [trunc_div(x, y) for x in (alo, ahi) for y in (blo, bhi)]
+                lo, hi = min(qs), max(qs)
+                if max(-lo, hi) <= DINT_MAX:
+                    break
+            q -= 1
+        self._check_shift(m, "div")
+        self._check_shift(-k, "div")
+        da = na.err + (_lsb(qa + m) if m < 0 else 0.0)
+        db = nb.err + (_lsb(qb - k) if k else 0.0)
+        den = bmin - db
+        err = math.inf if den <= 0 else (da + mq * db) / den + _lsb(q)
+        attrs = {"num": m, "den": k}
+        if out is not None:
+            t = QType.from_real(out[0], out[1], q)
+            if lo < t.lo or hi > t.hi:
+                return self._sig(self._new(Op.DIV, (na, nb), t, attrs, interval=(lo, hi),
+                                           err=err, site=True))
+        return self._finish_numeric(Op.DIV, (na, nb), q, (lo, hi), err, attrs)
+
+    def _sqrt(self, a: Sig) -> Sig:
+        self._numeric(a)
+        n = a.node
+        if n.type.lo < 0:
+            raise RangeError(f"square root of a signal whose range reaches "
+                             f"{a.real_range[0]:.6g} < 0 ({n.text()}); use maximum(x, 0)")
+        qa = n.type.frac
+        mag = max(n.type.mag, 1)
+        m_max = int(math.floor(math.log2(DINT_MAX / mag)))
+        q = min((qa + m_max) // 2, frac_for(math.sqrt(a.real_range[1]) or 1.0))
+        pre = 2 * q - qa
+        self._check_shift(pre, "sqrt")
+        lo, hi = _isqrt(scale(n.type.lo, pre)), _isqrt(scale(n.type.hi, pre))
+        d = n.err + (_lsb(qa + pre) if pre < 0 else 0.0)
+        rlo = a.real_range[0]
+        e = math.sqrt(d) if rlo <= 0 else min(math.sqrt(d), d / (2.0 * math.sqrt(rlo)))
+        return self._finish_numeric(Op.SQRT, (n,), q, (lo, hi), e + _lsb(q), {"pre": pre})
+
+    def _requant(self, n: Node, q: int) -> Node:
+        """A constant operand re-quantised at frac q (free: the literal changes), if it fits;
+        any other node as it is."""
+        if n.op is not Op.CONST or n.type.frac == q:
+            return n
+        raw = _rq(n.attrs["real"], q)
+        if abs(raw) > DINT_MAX:
+            return n
+        return self.const(n.attrs["real"], q).node
+
+    def _common_q(self, nodes: Sequence[Node]) -> int:
+        """The frac for an op that merely picks one of its operands (MIN, MAX, SEL, CMP):
+        the largest frac of its non-constant operands that keeps every operand in range."""
+        var = [n for n in nodes if n.op is not Op.CONST] or list(nodes)
+        q = max(n.type.frac for n in var)
+        while any(max(abs(x) for x in self._scaled(self._requant(n, q), q)) > DINT_MAX
+                  for n in nodes):
+            q -= 1
+        return q
+
+    def _pick(self, op: Op, args: Sequence[Sig], attrs=None, cond: Sig | None = None) -> Sig:
+        self._numeric(*args)
+        q = self._common_q([s.node for s in args])
+        nodes = [self._requant(s.node, q) for s in args]
+        ivs = [self._scaled(n, q) for n in nodes]
+        if op is Op.MIN:
+            lo, hi = min(i[0] for i in ivs), min(i[1] for i in ivs)
+        elif op is Op.MAX:
+            lo, hi = max(i[0] for i in ivs), max(i[1] for i in ivs)
+        else:  # SEL
+            lo, hi = min(i[0] for i in ivs), max(i[1] for i in ivs)
+        err = max(n.err + self._trunc_err(n, q) for n in nodes)
+        allargs = ((cond.node,) if cond is not None else ()) + tuple(nodes)
+        return self._finish_numeric(op, allargs, q, (lo, hi), err, attrs)
+
+    def _cmp(self, rel: str, a: Sig, b: Sig) -> Sig:
+        self._numeric(a, b)
+        q = self._common_q([a.node, b.node])
+        na, nb = self._requant(a.node, q), self._requant(b.node, q)
+        return self._sig(self._new(Op.CMP, (na, nb), BOOL, {"rel": rel, "q": q}))
+
+    def _bool(self, op: Op, a: Sig, b=None) -> Sig:
+        args = (a,) if b is None else (a, b)
+        for s in args:
+            if not isinstance(s, Sig) or not s.node.is_bool:
+                raise FixedPointError(f"{op.value}: BOOL operands expected, got {s!r}")
+        return self._sig(self._new(op, tuple(s.node for s in args), BOOL))
+
+    def _cast(self, a: Sig, lo: float, hi: float, frac: int | None = None,
+              declared: bool = True, what: str = "clamp") -> Sig:
+        self._numeric(a)
+        n = a.node
+        if frac is None:
+            frac = min(frac_for(max(abs(lo), abs(hi))), max(n.type.frac, 0) + 30)
+        t = QType.from_real(lo, hi, frac)
+        self._check_shift(frac - n.type.frac, what)
+        d = frac - n.type.frac
+        err = n.err + self._trunc_err(n, frac)
+        attrs = {}
+        if d > 0:
+            # scaling up: saturate in the operand's format first (the bounds that scale to
+            # inside [t.lo, t.hi]), so that the scaled value cannot overflow 32 bits
+            blo, bhi = -((-t.lo) >> d), t.hi >> d        # ceil(lo / 2**d), floor(hi / 2**d)
+            site = declared and (n.type.lo < blo or n.type.hi > bhi)
+            if site:
+                attrs["pre_limit"] = (blo, bhi)
+                ilo, ihi = max(n.type.lo, blo) << d, min(n.type.hi, bhi) << d
+                interval = (n.type.lo, n.type.hi)
+            else:
+                ilo, ihi = self._scaled(n, frac)
+                interval = (ilo, ihi)
+        else:
+            ilo, ihi = self._scaled(n, frac)
+            interval = (ilo, ihi)
+            site = declared and (ilo < t.lo or ihi > t.hi)
+        if not declared or not site:
+            t = QType(frac, ilo, ihi) if not site else t
+        if not site and frac == n.type.frac and (t.lo, t.hi) == (n.type.lo, n.type.hi):
+            return a
+        if site and d > 0:
+            t = QType(frac, ilo, ihi)
+        return self._sig(self._new(Op.CAST, (n,), t, attrs, interval=interval, err=err,
+                                   site=site))
+
+    def _lookup(self, table: Table, index: Sig) -> Sig:
+        n = index.node
+        if n.is_bool or n.type.frac != 0:
+            raise FixedPointError(f"table {table.name!r}: the index must be an integer "
+                                  f"(frac 0), got {n.text()}")
+        if n.type.lo < 0 or n.type.hi >= len(table.values):
+            raise RangeError(f"table {table.name!r}: index range [{n.type.lo}, {n.type.hi}] "
+                             f"is not inside [0, {len(table.values) - 1}]")
+        sub = table.values[n.type.lo:n.type.hi + 1]
+        t = QType(table.type.frac, min(sub), max(sub))
+        return self._sig(self._new(Op.LOOKUP, (n,), t, {"table": table}, err=table.error))
+
+    # -- finish ---------------------------------------------------------------------------
+    def finish(self) -> Program:
+        for st in self.prog.states:
+            if st.next is None:
+                raise FixedPointError(f"state {st.name!r} has no next value")
+        if not self.prog.outputs:
+            raise FixedPointError("a program needs outputs")
+        return self.prog
+
+
+# -- functions ------------------------------------------------------------------------------
+def minimum(a: Sig, b: Sig | float) -> Sig:
+    """MIN(a, b)."""
+    return a.b._pick(Op.MIN, (a, a._coerce(b)))
+
+
+def maximum(a: Sig, b: Sig | float) -> Sig:
+    """MAX(a, b)."""
+    return a.b._pick(Op.MAX, (a, a._coerce(b)))
+
+
+def absolute(a: Sig) -> Sig:
+    return abs(a)
+
+
+def limit(lo: float, x: Sig, hi: float) -> Sig:
+    """LIMIT(lo, x, hi) with constant real bounds (the algorithm's limit; not a site)."""
+    b = x.b
+    b._numeric(x)
+    n = x.node
+    q = n.type.frac
+    rlo, rhi = _rq(lo, q), _rq(hi, q)
+    if abs(rlo) > DINT_MAX or abs(rhi) > DINT_MAX:
+        q = frac_for(max(abs(lo), abs(hi)))
+        rlo, rhi = _rq(lo, q), _rq(hi, q)
+    ilo, ihi = b._scaled(n, q)
+    lo_i, hi_i = max(min(ilo, rhi), rlo), min(max(ihi, rlo), rhi)
+    err = n.err + b._trunc_err(n, q)
+    return b._finish_numeric(Op.LIMIT, (n,), q, (lo_i, hi_i), err, {"bounds": (rlo, rhi)})
+
+
+def select(cond: Sig, if_true: Sig | float, if_false: Sig | float) -> Sig:
+    """``if_true`` when cond is TRUE, else ``if_false`` (IEC SEL(cond, if_false, if_true))."""
+    if not cond.node.is_bool:
+        raise FixedPointError(f"select: the condition must be BOOL, got {cond.node.text()}")
+    b = cond.b
+    t = if_true if isinstance(if_true, Sig) else b.const(float(if_true))
+    f = if_false if isinstance(if_false, Sig) else b.const(float(if_false))
+    if t.node.is_bool and f.node.is_bool:
+        # Boolean select: (c AND t) OR (NOT c AND f)
+        return (cond & t) | (~cond & f)
+    return b._pick(Op.SEL, (f, t), cond=cond)
+
+
+def divide(a: Sig, b: Sig, lo: float, hi: float) -> Sig:
+    """a / b with the quotient declared in [lo, hi] (its format comes from the declared range
+    rather than from the interval bound |a|max / |b|min; a saturation site when the analysis
+    cannot exclude leaving it)."""
+    return a.b._div(a, b, (lo, hi))
+
+
+def sqrt(a: Sig) -> Sig:
+    """Square root (truncated); the operand's range must be >= 0."""
+    return a.b._sqrt(a)
+
+
+def to_int(a: Sig) -> Sig:
+    """Truncate toward zero to an integer (frac 0)."""
+    lo, hi = a.real_range
+    out = a.b._cast(a, lo, hi, 0, declared=False)
+    if out is not a:
+        out.node.attrs["int"] = True
+    return out
+
+
+def as_bool_int(g: Sig) -> Sig:
+    """BOOL to 0/1 (frac 0)."""
+    if not g.node.is_bool:
+        raise FixedPointError("as_bool_int needs a BOOL")
+    return g.b._sig(g.b._new(Op.B2I, (g.node,), QType(0, 0, 1)))
+
+
+def land(a: Sig, b: Sig) -> Sig:
+    return a & b
+
+
+def lor(a: Sig, b: Sig) -> Sig:
+    return a | b
+
+
+def lnot(a: Sig) -> Sig:
+    return ~a

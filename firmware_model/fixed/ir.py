@@ -1,0 +1,418 @@
+"""The typed dataflow IR of the fixed-point firmware model, and its integer semantics.
+
+This module is the one place where the integer semantics are defined. The Python executor
+(``executor``), the range and cost analyses (``analysis``, ``cost``) and the Structured Text
+emitters (``codegen``) all implement exactly what is written here.
+
+Values
+======
+Every signal is a signed 32-bit integer (IEC ``DINT``) ``raw`` standing for the real number
+``raw * 2**-frac`` (a Q format with ``frac`` fraction bits, ``frac`` may be negative), or a
+Boolean (``BOOL``). The usable raw range is symmetric, ``[-DINT_MAX, DINT_MAX]`` with
+``DINT_MAX = 2**31 - 1``: ``-2**31`` never occurs, so ABS and negation never overflow.
+
+Every numeric node carries a :class:`QType`: its Q format and its *declared* raw range
+``[lo, hi]``. The declared range is what the node's value is allowed to be. Two kinds exist:
+
+* *derived*: the range is the interval the range analysis computed from the operands (the
+  DSL does this at construction). The value can never leave it: no check is emitted;
+* *declared*: the program's author narrowed it (a state, an input, ``clamp``). Where the
+  analysed interval exceeds it the node is a **saturation site**.
+
+Arithmetic primitives (defined once, here)
+==========================================
+``trunc_div(a, b)``
+    Integer division truncating toward zero (IEC 61131-3 ``DINT / DINT``; Python's ``//``
+    floors, so it is not used directly). ``b != 0`` is proven at build time.
+``scale(x, n)``
+    Multiply by ``2**n``: ``x * 2**n`` for ``n >= 0`` (exact; overflow excluded by the
+    analysis), ``trunc_div(x, 2**-n)`` for ``n < 0`` (truncation toward zero). Emitted as a
+    multiplication or a division by a power-of-two literal, never as a shift: strict IEC
+    allows SHL/SHR on bit strings only, and a shift of a negative DINT rounds toward minus
+    infinity where the division truncates toward zero. ``|n| <= 30`` so the literal is a DINT.
+``saturate(x, lo, hi)``
+    ``LIMIT(lo, x, hi)``. When it changes ``x`` the node's overflow bit latches
+    (``SatFlags[site] := TRUE``), like S7's "overflow stored" (ENO/OV) bit; values never wrap.
+    It is applied only at saturation sites. Every *intermediate* (the sum before the limit,
+    the product before its rescale) is proven to lie in the DINT range at build time, so the
+    32-bit arithmetic itself never overflows on any target.
+
+Rounding: every loss of precision (operand pre-scaling, result rescaling, division) truncates
+toward zero. Truncation is one DIV instruction on the PLC; rounding to nearest would cost a
+compare, a select and an add more per operation (the error it saves is below the fraction
+bits the range analysis gives every node; ``analysis`` bounds it).
+
+Node semantics are in the docstrings of :class:`Op` members. Canonical text form of a node
+(compared in tests, ``Node.text``)::
+
+    %12 = mul %3, %7 [q=20 lo=-1048576 hi=1048576 pre=(4,5)]
+
+Program structure: a :class:`Program` holds ordered :class:`Block` s (one FUNCTION_BLOCK each
+in the generated ST), program-level :class:`State` s (delays across blocks), constant
+:class:`Table` s, inputs and outputs. Nodes are created in dataflow order; a block's nodes are
+contiguous; a block's states are read and written inside it only.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+__all__ = [
+    "DINT_MAX", "MAX_SHIFT", "QType", "BOOL", "Op", "Node", "State", "Table", "Block", "Program",
+    "trunc_div", "scale", "frac_for", "FixedPointError", "RangeError", "TableFormatError",
+]
+
+DINT_MAX = 2**31 - 1
+#: Largest power of two used as a scaling literal (2**30 is the largest that is a DINT).
+MAX_SHIFT = 30
+#: Fraction bits are kept in this window (2**-40 is far below any physical resolution).
+MIN_FRAC, MAX_FRAC = -16, 40
+
+
+class FixedPointError(ValueError):
+    """Base of the errors the DSL raises while building a program."""
+
+
+class RangeError(FixedPointError):
+    """A value cannot be represented: an intermediate exceeds 32 bits, a divisor's range
+    contains zero, a square root's operand can be negative..."""
+
+
+class TableFormatError(FixedPointError):
+    """A constant table holds a value outside its declared Q format's range."""
+
+
+# -- the primitives (the semantics every back end implements) ------------------------------
+def trunc_div(a: int, b: int) -> int:
+    """Integer division truncating toward zero (IEC DINT division)."""
+    q = abs(a) // abs(b)
+    return q if (a >= 0) == (b > 0) else -q
+
+
+def scale(x: int, n: int) -> int:
+    """x * 2**n, truncating toward zero for n < 0 (see the module docstring)."""
+    if n >= 0:
+        return x << n
+    d = 1 << -n
+    return x // d if x >= 0 else -((-x) // d)
+
+
+def frac_for(magnitude: float, cap: int = MAX_FRAC) -> int:
+    """The most fraction bits with which ``magnitude`` (a real bound) still fits a DINT."""
+    if magnitude <= 0.0:
+        return cap
+    f = 30 - math.floor(math.log2(magnitude))
+    while f > MIN_FRAC and math.ceil(magnitude * 2.0**f) > DINT_MAX:
+        f -= 1
+    while f < cap and math.ceil(magnitude * 2.0 ** (f + 1)) <= DINT_MAX:
+        f += 1
+    return max(MIN_FRAC, min(cap, f))
+
+
+@dataclass(frozen=True)
+class QType:
+    """Signed 32-bit fixed point: real value = raw * 2**-frac, raw in [lo, hi]."""
+
+    frac: int
+    lo: int
+    hi: int
+
+    def __post_init__(self):
+        if not (-DINT_MAX <= self.lo <= self.hi <= DINT_MAX):
+            raise RangeError(f"raw range [{self.lo}, {self.hi}] is not inside the DINT range")
+
+    @property
+    def is_bool(self) -> bool:
+        return False
+
+    @property
+    def lsb(self) -> float:
+        return 2.0 ** -self.frac
+
+    @property
+    def real_lo(self) -> float:
+        return self.lo * self.lsb
+
+    @property
+    def real_hi(self) -> float:
+        return self.hi * self.lsb
+
+    @property
+    def mag(self) -> int:
+        return max(-self.lo, self.hi)
+
+    def text(self) -> str:
+        return f"q={self.frac} lo={self.lo} hi={self.hi}"
+
+    @classmethod
+    def from_real(cls, lo: float, hi: float, frac: int | None = None) -> QType:
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise RangeError(f"bad real range [{lo!r}, {hi!r}]")
+        if frac is None:
+            frac = frac_for(max(abs(lo), abs(hi)))
+        rlo = math.floor(lo * 2.0**frac)
+        rhi = math.ceil(hi * 2.0**frac)
+        if rlo < -DINT_MAX or rhi > DINT_MAX:
+            raise RangeError(f"[{lo!r}, {hi!r}] does not fit a DINT with {frac} fraction bits")
+        return cls(frac, rlo, rhi)
+
+
+class _Bool:
+    frac = 0
+    lo = 0
+    hi = 1
+    is_bool = True
+
+    def text(self) -> str:
+        return "bool"
+
+    def __repr__(self) -> str:
+        return "BOOL"
+
+
+BOOL = _Bool()
+
+
+class Op(enum.Enum):
+    """The operations. Each member's docstring is its specification."""
+
+    CONST = "const"
+    """Constant: ``value`` is the raw integer (the real constant quantised once, rounded to
+    nearest, by the DSL; the quantisation error is kept in ``attrs['error']``)."""
+
+    INPUT = "input"
+    """Process-image input ``attrs['name']``. Its QType is the declared range; the input
+    stage saturates the raw value to it (a saturation site: an out-of-range process image
+    value is clamped and flagged, never used as is)."""
+
+    STATE = "state"
+    """Read of a state (``attrs['state']``): the value it had at the start of this scan."""
+
+    ADD = "add"
+    """a + b. Operands are first brought to the result's frac: ``scale(a, q - qa)``,
+    ``scale(b, q - qb)`` (truncating toward zero when q is smaller). The sum of the scaled
+    operands lies in the DINT range (proven); it is saturated to the declared range at a
+    saturation site."""
+
+    SUB = "sub"
+    """a - b, as ADD with the second operand negated."""
+
+    NEG = "neg"
+    """-a, in the operand's format scaled to the result's frac (never overflows: the DINT
+    range is symmetric)."""
+
+    MUL = "mul"
+    """a * b with pre-scaling ``attrs['pre'] = (sa, sb)`` and post-scaling ``attrs['post']``:
+    ``scale(scale(a, -sa) * scale(b, -sb), -post)``. On 32-bit targets (S7-1200) post = 0 and
+    the pre-shifts are chosen by the range analysis so that the product of the pre-scaled
+    operands fits a DINT; a constant operand is pre-scaled when the program is built (its
+    literal is already the scaled value). On a LINT target the product is formed in 64 bits,
+    pre = (0, 0) and post = qa + qb - q."""
+
+    DIV = "div"
+    """a / b: ``trunc_div(scale(a, attrs['num']), scale(b, -attrs['den']))`` with den >= 0.
+    The divisor's analysed range excludes zero (after its pre-scaling: |b| >= 1 raw), so the
+    division is always defined; a divisor whose range contains zero is refused at build time
+    (guard it with MAX/LIMIT first)."""
+
+    SQRT = "sqrt"
+    """Square root, truncated: ``isqrt(scale(a, attrs['pre']))`` with ``pre = 2 q - qa``; the
+    operand's range is >= 0 (proven). The integer square root is the digit-by-digit method,
+    16 fixed iterations, exact (it equals floor(sqrt(n)) for every n in [0, DINT_MAX])."""
+
+    ABS = "abs"
+    """|a| (never overflows: the DINT range is symmetric)."""
+
+    MIN = "min"
+    """MIN(a, b), operands scaled to the result's frac first."""
+
+    MAX = "max"
+    """MAX(a, b), operands scaled to the result's frac first."""
+
+    LIMIT = "limit"
+    """LIMIT(lo, a, hi) with constant bounds ``attrs['bounds'] = (lo, hi)`` in the result's
+    raw units; the operand is scaled to the result's frac first. Not a saturation site: the
+    limit is the algorithm's (a torque limit), not an overflow."""
+
+    SEL = "sel"
+    """SEL(g, in0, in1): in1 when the BOOL g is TRUE, else in0 (IEC argument order); in0 and
+    in1 are scaled to the result's frac first."""
+
+    CMP = "cmp"
+    """Comparison ``attrs['rel']`` in (lt, le, gt, ge, eq, ne) -> BOOL. Both operands are
+    scaled to ``attrs['q']`` first (the larger of their fracs when that fits a DINT,
+    otherwise the smaller)."""
+
+    AND = "and"
+    """Boolean AND."""
+
+    OR = "or"
+    """Boolean OR."""
+
+    NOT = "not"
+    """Boolean NOT."""
+
+    CAST = "cast"
+    """Rescale to another format: ``scale(a, q - qa)``, saturated at a saturation site.
+    When the scaling is up (q > qa) a site saturates *before* scaling, to
+    ``attrs['pre_limit'] = (ceil(lo / 2**(q-qa)), floor(hi / 2**(q-qa)))`` in the operand's
+    raw units, so the scaled value cannot overflow; otherwise it saturates after scaling, to
+    the node's declared range."""
+
+    LOOKUP = "lookup"
+    """``attrs['table'][a]``: element of a constant table; a is an integer (frac 0) whose
+    range lies inside the table's index range (proven)."""
+
+    B2I = "b2i"
+    """BOOL to integer 0/1 at frac 0 (``SEL(g, 0, 1)``)."""
+
+
+#: Ops whose operands are Booleans.
+BOOL_OPS = (Op.AND, Op.OR, Op.NOT)
+
+
+@dataclass(eq=False)
+class Node:
+    """One operation. ``id`` is its position in the program (dataflow order)."""
+
+    id: int
+    op: Op
+    args: tuple[Node, ...]
+    type: QType | _Bool
+    block: Block | None
+    attrs: dict = field(default_factory=dict)
+    #: Set by the DSL: this node is a saturation site (its analysed interval exceeds its
+    #: declared range); ``site`` is its index into the overflow flags.
+    site: int | None = None
+    #: The analysed raw interval before saturation (for a saturation site, wider than type).
+    interval: tuple[int, int] = (0, 0)
+    #: Bound on |value - ideal real value| from quantisation (``analysis``), in real units.
+    err: float = 0.0
+    #: A name the author gave (kept in the emitted code as a variable name).
+    name: str | None = None
+
+    @property
+    def is_bool(self) -> bool:
+        return self.type.is_bool
+
+    def text(self) -> str:
+        """Canonical text form (stable; compared by the tests)."""
+        parts = ", ".join(f"%{a.id}" for a in self.args)
+        head = f"%{self.id} = {self.op.value}"
+        if parts:
+            head += " " + parts
+        attrs = []
+        for k in sorted(self.attrs):
+            if k in ("error", "doc"):
+                continue
+            v = self.attrs[k]
+            if isinstance(v, (State, Table)):
+                v = v.name
+            attrs.append(f"{k}={v}")
+        if self.site is not None:
+            attrs.append(f"site={self.site}")
+        if self.name:
+            attrs.append(f"name={self.name}")
+        extra = (" " + " ".join(attrs)) if attrs else ""
+        return f"{head} [{self.type.text()}{extra}]"
+
+    def __repr__(self) -> str:
+        return f"<Node {self.text()}>"
+
+
+@dataclass(eq=False)
+class State:
+    """A value kept from one scan to the next (a VAR of the block's instance DB)."""
+
+    name: str
+    type: QType | _Bool
+    init: int
+    block: Block | None
+    read: Node | None = None
+    next: Node | None = None
+    doc: str = ""
+
+    @property
+    def index(self) -> int:
+        return self._index
+
+    def text(self) -> str:
+        nxt = f"%{self.next.id}" if self.next is not None else "none"
+        owner = self.block.name if self.block is not None else "program"
+        return f"state {self.name} [{self.type.text()} init={self.init}] in {owner} next {nxt}"
+
+
+@dataclass(eq=False)
+class Table:
+    """A constant table (an ARRAY in the gain DB). ``values`` are raw integers."""
+
+    name: str
+    type: QType
+    values: tuple[int, ...]
+    #: max |quantised - given| over the entries, real units.
+    error: float
+    doc: str = ""
+    source: str = ""
+    #: The given real values (what the float modes of the executor use).
+    real: tuple[float, ...] = ()
+
+    def text(self) -> str:
+        return (f"table {self.name} [{self.type.text()} n={len(self.values)} "
+                f"err={self.error:.3g}]")
+
+
+@dataclass(eq=False)
+class Block:
+    """A controller block: one FUNCTION_BLOCK in the generated code."""
+
+    name: str
+    doc: str = ""
+    #: Python source the block mirrors (module path) and MODEL.md equation reference.
+    source: str = ""
+    equations: str = ""
+    nodes: list[Node] = field(default_factory=list)
+    states: list[State] = field(default_factory=list)
+
+    def text(self) -> str:
+        lines = [f"block {self.name}:"]
+        lines += ["  " + s.text() for s in self.states]
+        lines += ["  " + n.text() for n in self.nodes]
+        return "\n".join(lines)
+
+
+@dataclass(eq=False)
+class Program:
+    """The whole controller: blocks in scan order, program-level states, tables, I/O."""
+
+    name: str
+    target: object
+    blocks: list[Block] = field(default_factory=list)
+    nodes: list[Node] = field(default_factory=list)
+    states: list[State] = field(default_factory=list)     # every state, program-level first
+    tables: list[Table] = field(default_factory=list)
+    inputs: list[Node] = field(default_factory=list)
+    outputs: list[tuple[str, Node, str]] = field(default_factory=list)  # (name, node, doc)
+    sites: list[Node] = field(default_factory=list)
+    doc: str = ""
+    gains_hash: str = ""
+    #: Names of the scalings of the process image, documented (name -> text).
+    scaling: dict = field(default_factory=dict)
+
+    def text(self) -> str:
+        """Canonical text of the whole program."""
+        lines = [f"program {self.name} target={getattr(self.target, 'name', self.target)}"]
+        lines += [t.text() for t in self.tables]
+        lines += [f"input %{n.id} {n.attrs['name']} [{n.type.text()}]" for n in self.inputs]
+        lines += [s.text() for s in self.states if s.block is None]
+        top = [n for n in self.nodes if n.block is None]
+        lines += [n.text() for n in top if n.op is not Op.INPUT]
+        for b in self.blocks:
+            lines.append(b.text())
+        lines += [f"output {name} = %{n.id}" for name, n, _ in self.outputs]
+        return "\n".join(lines)
+
+    @property
+    def program_states(self) -> list[State]:
+        return [s for s in self.states if s.block is None]

@@ -1,0 +1,76 @@
+"""A fixed-point program behind the common controller interface (``pid-fixed``, ``smc-fixed``,
+``ftc-fixed``), so the runner and ``tmv-ftc simulate --controller ftc-fixed`` use it as any
+other controller.
+
+Per scan: the input stage turns the measurement into the raw process image
+(``process_image.InputStage``), the compiled program runs one fixed step
+(``firmware_model.fixed.executor``), and the torque outputs are scaled back to N m.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from firmware_model.fixed.executor import compile_program
+from firmware_model.fixed.ir import Program
+from firmware_model.fixed.targets import S7_1200, Target
+from firmware_model.interface import Controller, Measurement, Reference
+from firmware_model.programs.process_image import InputStage
+
+__all__ = ["FixedPointController", "ProgramFactory"]
+
+#: (params, gains, target) -> Program
+ProgramFactory = Callable[..., Program]
+
+
+@dataclass
+class FixedPointController(Controller):
+    """Runs ``factory(params, gains, target)`` in the executor's ``mode``."""
+
+    gains: object = None
+    target: Target = S7_1200
+    mode: str = "fixed"
+    factory: ProgramFactory | None = field(default=None, repr=False)
+
+    name = "fixed"
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.factory is None:
+            raise TypeError("FixedPointController needs a program factory")
+        self.program = self.factory(self.params, self.gains, self.target)
+        self.exe = compile_program(self.program, self.mode)
+        self.stage = InputStage(self.counts_to_speed(1))
+        self._outputs = {name: k for k, (name, _, _) in enumerate(self.program.outputs)}
+        self.gains_hash = self.program.gains_hash
+        self.reset()
+
+    def reset(self) -> None:
+        self.exe.reset()
+        self.stage.reset()
+        self.inputs.reset()
+
+    @property
+    def rejected(self) -> int:
+        return self.stage.rejected
+
+    def step(self, meas: Measurement, ref: Reference) -> tuple[float, float]:
+        self.exe.step(self.stage.image(meas, ref))
+        return self.exe.output_real(0), self.exe.output_real(1)
+
+    def output(self, name: str) -> float:
+        return self.exe.output_real(self._outputs[name])
+
+    def saturations(self) -> list[str]:
+        """Names of the saturation sites whose overflow bit latched since the reset."""
+        return [f"%{n.id} {n.block.name if n.block else 'input'} {n.name or n.op.value}"
+                for n in self.exe.flagged_sites()]
+
+    def estimates(self):
+        out = {}
+        for name, k in self._outputs.items():
+            if name.startswith("DIAG_"):
+                out[name[5:].lower()] = self.exe.output_real(k)
+        out["overflow"] = float(any(self.exe.F))
+        return out
