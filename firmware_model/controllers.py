@@ -35,6 +35,12 @@ _REGISTRY: dict[str, tuple[type, type]] = {
     "ekf": (EKF, EKFGains),
     "ftc": (FTC, FTCGains),
 }
+#: Fixed-point twins (``firmware_model.programs``): "<name>-fixed" runs the S7-1200 program
+#: bit-exactly, "<name>-real" the same program in REAL (IEEE single precision).
+FIXED_PROGRAMS = ("pid", "smc", "ftc")
+for _base in FIXED_PROGRAMS:
+    for _suffix in ("fixed", "real"):
+        _REGISTRY[f"{_base}-{_suffix}"] = _REGISTRY[_base]
 CONTROLLERS = tuple(_REGISTRY)
 
 
@@ -73,7 +79,8 @@ def make_controller(name: str, params: Params = DEFAULT, gains: dict | None = No
     values = {}
     source = "defaults"
     if use_tuned:
-        tuned = tuned_gains(name)
+        tuned = tuned_gains(name.rpartition("-")[0] if name.endswith(("-fixed", "-real"))
+                            else name)
         if tuned is not None:
             values.update(tuned)
             source = str(TUNED_GAINS_FILE.name)
@@ -85,6 +92,13 @@ def make_controller(name: str, params: Params = DEFAULT, gains: dict | None = No
     if bad:
         raise ValueError(f"{name}: unknown gain(s) {sorted(bad)!r}; expected some of "
                          f"{sorted(names)!r}")
-    ctrl = ctrl_cls(params=params, gains=gains_cls(**values))
+    base, _, suffix = name.rpartition("-")
+    if suffix in ("fixed", "real") and base in FIXED_PROGRAMS:
+        from firmware_model.programs.registry import make_fixed_controller
+
+        ctrl = make_fixed_controller(base, params, gains_cls(**values), mode=(
+            "fixed" if suffix == "fixed" else "real32"))
+    else:
+        ctrl = ctrl_cls(params=params, gains=gains_cls(**values))
     ctrl.gain_source = source
     return ctrl

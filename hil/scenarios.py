@@ -58,7 +58,10 @@ class Scenario:
         return (s, s, math.pi, w, w)
 
     def faults_for(self, controller: str) -> FaultSchedule:
-        if controller in self.sensor_faults_withheld_from:
+        # a fixed-point twin ("pid-fixed", "smc-real") sees what its float original sees
+        base = controller.rpartition("-")[0] if controller.endswith(("-fixed", "-real")) \
+            else controller
+        if base in self.sensor_faults_withheld_from:
             return FaultSchedule(sensor=(), actuator=self.faults.actuator)
         return self.faults
 

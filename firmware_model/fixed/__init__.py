@@ -10,11 +10,28 @@ Public surface, grouped:
 """
 
 from firmware_model.fixed.dsl import (
-    ProgramBuilder, Sig, absolute, as_bool_int, limit, maximum, minimum, select, sqrt, to_int,
+    ProgramBuilder,
+    Sig,
+    absolute,
+    as_bool_int,
+    limit,
+    maximum,
+    minimum,
+    select,
+    sqrt,
+    to_int,
 )
 from firmware_model.fixed.executor import CompiledProgram, compile_program
 from firmware_model.fixed.ir import (
-    BOOL, FixedPointError, Node, Op, Program, QType, RangeError, TableFormatError, scale,
+    BOOL,
+    FixedPointError,
+    Node,
+    Op,
+    Program,
+    QType,
+    RangeError,
+    TableFormatError,
+    scale,
     trunc_div,
 )
 from firmware_model.fixed.targets import LINT_TARGET, S7_1200, S7_1200_REAL, TARGETS, get_target

@@ -57,7 +57,7 @@ from firmware_model.fixed.ir import (
 )
 
 __all__ = ["ProgramBuilder", "Sig", "StateSig", "TableRef", "minimum", "maximum", "limit",
-           "select", "sqrt", "divide", "absolute", "to_int", "as_bool_int", "land", "lor", "lnot"]
+           "select", "bound", "sqrt", "divide", "absolute", "to_int", "as_bool_int", "land", "lor", "lnot"]
 
 #: Constants keep up to this many fraction bits (they are re-quantised where they are used).
 MAX_CONST_FRAC = 60
@@ -215,6 +215,10 @@ class StateSig(Sig):
         st = self.state
         if st.next is not None:
             raise FixedPointError(f"state {st.name!r}: next value set twice")
+        enable = self.b._enable
+        if enable is not None:
+            # inside an enabled section the state keeps its value while the enable is FALSE
+            value = select(enable, value, self)
         if st.type.is_bool:
             if not value.node.is_bool:
                 raise FixedPointError(f"state {st.name!r} is BOOL, got {value.node.text()}")
@@ -252,8 +256,20 @@ class ProgramBuilder:
         self._closed_blocks: set[str] = set()
         self._names: set[str] = set()
         self._const_cache: dict[tuple[int, int], Node] = {}
+        self._enable: Sig | None = None
 
     # -- structure ---------------------------------------------------------------------
+    @contextlib.contextmanager
+    def enabled(self, enable: Sig):
+        """States whose next value is set inside keep their value while ``enable`` is FALSE
+        (a block that only runs on some scans, as an IF around its body would)."""
+        prev = self._enable
+        self._enable = enable if prev is None else (prev & enable)
+        try:
+            yield
+        finally:
+            self._enable = prev
+
     @contextlib.contextmanager
     def block(self, name: str, doc: str = "", source: str = "", equations: str = ""):
         """Nodes created inside belong to the block ``name`` (one FUNCTION_BLOCK)."""
@@ -505,6 +521,8 @@ class ProgramBuilder:
             blo, bhi = scale(nb2.type.lo, -sb), scale(nb2.type.hi, -sb)
             prods = (alo * blo, alo * bhi, ahi * blo, ahi * bhi)
             plo, phi = min(prods), max(prods)
+            if na is nb and alo < 0 < ahi:
+                plo = 0  # a square: both truncated operands have the sign of a
             lim = (2**63 - 1) if lint else DINT_MAX
             if max(-plo, phi) <= lim:
                 lo, hi = scale(plo, -post), scale(phi, -post)
@@ -720,6 +738,13 @@ def limit(lo: float, x: Sig, hi: float) -> Sig:
     lo_i, hi_i = max(min(ilo, rhi), rlo), min(max(ihi, rlo), rhi)
     err = n.err + b._trunc_err(n, q)
     return b._finish_numeric(Op.LIMIT, (n,), q, (lo_i, hi_i), err, {"bounds": (rlo, rhi)})
+
+
+def bound(x: Sig, lo: float, hi: float) -> Sig:
+    """LIMIT(lo, x, hi), then the most fraction bits [lo, hi] allows: for a bound that holds
+    mathematically but that the interval analysis cannot see (|sin| <= 1), so it is the
+    algorithm's limit, not a saturation site."""
+    return limit(lo, x, hi).clamp(lo, hi)
 
 
 def select(cond: Sig, if_true: Sig | float, if_false: Sig | float) -> Sig:

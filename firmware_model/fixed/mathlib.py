@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from firmware_model.fixed.dsl import Sig, divide, maximum, select, sqrt
+from firmware_model.fixed.dsl import Sig, bound, divide, maximum, select, sqrt
 
 __all__ = ["sin_cos", "atan2", "wrap", "hypot", "signed_power_half",
            "signed_power_three_halves", "horner", "SIN_COS_ERROR", "ATAN2_ERROR", "PI"]
@@ -31,7 +31,7 @@ SIN_COS_ERROR = 2e-7
 ATAN2_ERROR = 2e-7
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fit(kind: str) -> tuple[float, ...]:
     """Polynomial coefficients (in the variable z = x^2), least squares on a dense grid."""
     if kind == "sin":   # sin(x) = x P(x^2) on [0, pi/2], P of degree 5 (x^11)
@@ -73,13 +73,13 @@ def sin_cos(theta: Sig) -> tuple[Sig, Sig]:
     # folded angle for sin: x in [-pi/2, pi/2] with sin(x) = sin(theta)
     pos = theta > b.const(0.0)
     xs = select(far, select(pos, b.const(PI) - theta, b.const(-PI) - theta), theta)
-    xs = xs.clamp(-PI / 2, PI / 2)
+    xs = bound(xs, -PI / 2, PI / 2)
     s = xs * horner(xs * xs, _fit("sin"))
     # cos(theta) = cos(a); for a > pi/2, cos(a) = -cos(pi - a)
-    xc = select(far, b.const(PI) - a, a).clamp(0.0, PI / 2)
+    xc = bound(select(far, b.const(PI) - a, a), 0.0, PI / 2)
     c0 = horner(xc * xc, _fit("cos"))
     c = select(far, -c0, c0)
-    return s.clamp(-1.0, 1.0), c.clamp(-1.0, 1.0)
+    return bound(s, -1.0, 1.0), bound(c, -1.0, 1.0)
 
 
 def atan2(y: Sig, x: Sig, tiny: float = 1e-3) -> Sig:
@@ -90,12 +90,12 @@ def atan2(y: Sig, x: Sig, tiny: float = 1e-3) -> Sig:
     swap = ay > ax
     num = select(swap, ax, ay)
     den = maximum(select(swap, ay, ax), tiny)
-    r = divide(num, den, 0.0, 1.0)
+    r = bound(divide(num, den, 0.0, 1.01), 0.0, 1.0)
     a = r * horner(r * r, _fit("atan"))
     a = select(swap, b.const(PI / 2) - a, a)
     a = select(x < b.const(0.0), b.const(PI) - a, a)
     a = select(y < b.const(0.0), -a, a)
-    return a.clamp(-PI, PI)
+    return bound(a, -PI, PI)
 
 
 def wrap(a: Sig) -> Sig:
@@ -106,7 +106,7 @@ def wrap(a: Sig) -> Sig:
         raise ValueError(f"wrap: range [{lo}, {hi}] exceeds [-3 pi, 3 pi]")
     two_pi = b.const(2 * PI)
     w = select(a >= b.const(PI), a - two_pi, select(a < b.const(-PI), a + two_pi, a))
-    return w.clamp(-PI, PI)
+    return bound(w, -PI, PI)
 
 
 def hypot(x: Sig, y: Sig) -> Sig:

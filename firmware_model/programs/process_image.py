@@ -6,10 +6,10 @@ usually does; the table is also what the generated ST documents in the top-level
 =============  ======  ===========  ===============================================
 input          q       range        meaning
 =============  ======  ===========  ===============================================
-GNSS_X/Y       16      +-1000 m     GNSS position [m] (1/65536 m = 15 um steps)
+GNSS_X/Y       20      +-1000 m     GNSS position [m] (1/1048576 m, about 1 um)
 GNSS_THETA     28      +-pi         GNSS heading [rad] in [-pi, pi)
 ENC_L/R        0       +-1000       encoder pulses counted over the last scan
-REF_X/Y        16      +-1000 m     reference point of this scan [m]
+REF_X/Y        20      +-1000 m     reference point of this scan [m]
 VALID_*        BOOL                 a new, present sample of X, Y, THETA, L, R
 =============  ======  ===========  ===============================================
 
@@ -37,7 +37,7 @@ from firmware_model.fixed.dsl import ProgramBuilder, Sig, select
 
 __all__ = ["INPUTS", "InputSpec", "declare_inputs", "ProcessInputs", "InputStage", "latch"]
 
-POS_Q = 16
+POS_Q = 20
 THETA_Q = 28
 POS_RANGE = 1000.0
 ENC_RANGE = 1000

@@ -1,0 +1,162 @@
+"""The whole fault-tolerant controller (``ftc``) as a fixed-point program.
+
+Mirrors ``firmware_model.reference.ftc.FTC.step`` block by block, in the same order (one
+FUNCTION_BLOCK each in the generated ST):
+
+``InputLatch`` -> ``FaultIsolation`` -> ``GainSchedule`` -> ``ObserverHierarchy`` ->
+``EfficiencyObserver`` -> ``RefDifferentiator`` -> ``KinematicLaw`` -> ``SlidingModeLaw`` ->
+``Arming``.
+
+The estimator states (x_hat, d_hat, f_p, f_w), the last torque, eta_hat and the flags are
+program-level states (the top-level FB holds them and passes them to the blocks), because
+several blocks read them before the observer writes them, as in the reference.
+
+Scans before the first valid pose do nothing (zero torque, no state changes); the first valid
+pose starts the estimate there (``ObserverHierarchy.update``). The reference's restart on a
+non-finite estimate has no counterpart: integers are never NaN, and every state is clamped to
+its declared range (a saturation site; none fires in E1-E4).
+"""
+
+from __future__ import annotations
+
+from firmware_model.fixed.dsl import ProgramBuilder, as_bool_int, minimum, select
+from firmware_model.fixed.mathlib import hypot
+from firmware_model.fixed.targets import S7_1200
+from firmware_model.programs.efficiency import efficiency_block
+from firmware_model.programs.fdi import fdi_block
+from firmware_model.programs.observers import RANGES, gain_schedule_block, observer_block
+from firmware_model.programs.process_image import declare_inputs, latch
+from firmware_model.programs.tracking import kinematic_block, reference_block, sliding_mode_block
+from firmware_model.reference.efficiency import EfficiencyGains
+from firmware_model.reference.observers import ObserverGains
+
+__all__ = ["build"]
+
+
+def build(params, gains, target=S7_1200, gainset=None):
+    """The IR of ``ftc`` with ``gains`` (an ``FTCGains``) and the committed gain file."""
+    if gainset is None:
+        from firmware_model.gains import load_gains
+
+        gainset = load_gains(params=params)
+    og = ObserverGains()
+    k_eta = gainset.constants["K_eta"]
+    eg = EfficiencyGains()
+    k_lin = float(min(k_eta[0][0], k_eta[1][1]))
+    veh = params.vehicle
+    lim = veh.tau_max
+    T = params.timing.controller_period
+    k_enc = 2.0 * 3.141592653589793 / (params.sensors.encoder_ppr * T)
+
+    p = ProgramBuilder("ftc", target, doc="global fixed-time fault-tolerant controller "
+                       "(Yan et al., Actuators 2025) with the decisions of docs/ftc.md")
+    p.prog.gains_hash = gainset.gains_hash
+    io = declare_inputs(p)
+    Rx, Rd, Rw, Rp = RANGES["x"], RANGES["d"], RANGES["f_w"], RANGES["f_p"]
+    xs = [p.state(f"x_hat_{i}", -Rx[i], Rx[i], program_level=True, doc="state estimate")
+          for i in range(6)]
+    ds = [p.state(f"d_hat_{i}", -Rd[i], Rd[i], program_level=True,
+                  doc="disturbance estimate (rows v_x, v_y, omega)") for i in range(3)]
+    fps = [p.state(f"f_p_{i}", -Rp[i], Rp[i], program_level=True, doc="position fault")
+           for i in range(3)]
+    fws = [p.state(f"f_w_{j}", -Rw, Rw, program_level=True, doc="wheel-speed fault")
+           for j in range(2)]
+    u_prev = [p.state(f"u_prev_{j}", -lim, lim, program_level=True, doc="last torque")
+              for j in range(2)]
+    etas = [p.state(f"eta_hat_{j}", 0.0, 1.0, init=1.0, program_level=True,
+                    doc="actuator efficiency estimate") for j in range(2)]
+    started = p.state("started", boolean=True, program_level=True, doc="estimator running")
+    armed = p.state("armed", boolean=True, program_level=True, doc="residual tests armed")
+    faulty = [p.state(f"faulty_{i}", boolean=True, program_level=True,
+                      doc="latched sensor fault flag") for i in range(5)]
+    track_started = p.state("track_started", boolean=True, program_level=True,
+                            doc="tracking law initialised")
+
+    with p.block("InputLatch", doc="last valid sample of each channel (interface.InputLatch)",
+                 source="firmware_model/interface.py", equations="MODEL.md §2 (outputs y)"):
+        y = [latch(p, "y_x", io.x, io.valid[0], -1000.0, 1000.0),
+             latch(p, "y_y", io.y, io.valid[1], -1000.0, 1000.0),
+             latch(p, "y_theta", io.theta, io.valid[2], -3.1416, 3.1416)]
+        for j, enc in enumerate((io.enc_l, io.enc_r)):
+            w = (enc * p.const(k_enc)).clamp(-320.0, 320.0)
+            y.append(latch(p, f"y_omega_{'lr'[j]}", w, io.valid[3 + j], -320.0, 320.0))
+        pose_ok = io.valid[0] & io.valid[1] & io.valid[2]
+    new = list(io.valid)
+    init = ~started & pose_ok
+    active = started | pose_ok
+    u_eff = [etas[j] * u_prev[j] for j in (0, 1)]
+
+    valid, fp, flags = fdi_block(p, params, gains, y, new, xs, fps, fws, armed, started,
+                                 faulty)
+    with p.enabled(started):
+        sched = gain_schedule_block(p, gainset, xs[3], xs[5])
+        x_o, d_o, fw_o = observer_block(p, params, og, sched, y, valid, xs, ds, fp, fws,
+                                        u_eff)
+    zero = p.const(0.0)
+    x_init = [y[0], y[1], y[2], zero, zero, zero]
+    x_new = [select(started, x_o[i], select(init, x_init[i], xs[i])) for i in range(6)]
+    d_obs = [select(started, d_o[r], ds[r]) for r in range(3)]
+    fw_new = [select(started, fw_o[j], fws[j]) for j in (0, 1)]
+
+    with p.enabled(active):
+        eta_new, transfer = efficiency_block(p, params, eg, k_lin, u_prev, etas,
+                                             (d_obs[0], d_obs[2]))
+        d_new = [(d_obs[0] - transfer[0]).clamp(-Rd[0], Rd[0]), d_obs[1],
+                 (d_obs[2] - transfer[1]).clamp(-Rd[2], Rd[2])]
+        first = ~track_started
+        th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y, first)
+        v_d, w_d, dv, dw = kinematic_block(p, params, gains, x_new, io.ref_x, io.ref_y,
+                                           th_r, v_r, w_r, first)
+        tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_new[2]),
+                                          eta_new, v_d, w_d, dv, dw)
+        with p.block("Arming", doc="the residual tests are armed once the vehicle has "
+                     "tracked calmly for arm_time", source="firmware_model/reference/ftc.py",
+                     equations="docs/ftc.md (arming)"):
+            n_arm = round(gains.arm_time / T)
+            calm_n = p.state("calm_scans", 0.0, float(n_arm), frac=0, doc="calm scans")
+            dist = hypot((x_new[0] - io.ref_x).clamp(-20.0, 20.0),
+                         (x_new[1] - io.ref_y).clamp(-20.0, 20.0))
+            ulim = p.const(0.98 * lim)
+            calm = (dist < p.const(gains.arm_error)) & (abs(tau_l) < ulim) & \
+                (abs(tau_r) < ulim)
+            nxt = select(calm, minimum(calm_n + p.const(1.0, frac=0), float(n_arm)),
+                         p.const(0.0, frac=0))
+            calm_n.next(nxt)
+            armed_new = armed | (nxt >= p.const(float(n_arm), frac=0))
+
+    # program-level commits
+    for i in range(6):
+        xs[i].next(x_new[i])
+    for r in range(3):
+        ds[r].next(select(active, d_new[r], ds[r]))
+        fps[r].next(select(started, fp[r], fps[r]))
+    for j in (0, 1):
+        fws[j].next(fw_new[j])
+        etas[j].next(select(active, eta_new[j], etas[j]))
+    taus = [select(active, t, zero) for t in (tau_l, tau_r)]
+    for j in (0, 1):
+        u_prev[j].next(select(active, taus[j], u_prev[j]))
+    started.next(started | pose_ok)
+    armed.next(select(active, armed_new, armed))
+    for i in range(5):
+        faulty[i].next(select(started, flags[i], faulty[i]))
+    track_started.next(track_started | active)
+
+    p.output("TAU_L", taus[0].clamp(-lim, lim, frac=16), doc="left motor torque [N m]")
+    p.output("TAU_R", taus[1].clamp(-lim, lim, frac=16), doc="right motor torque [N m]")
+    status = as_bool_int(started | pose_ok)
+    bits = [armed, *faulty]
+    for k, b in enumerate(bits):
+        status = status + as_bool_int(b) * p.const(float(2 ** (k + 1)), frac=0)
+    p.output("STATUS", status, doc="bit 0 running, 1 armed, 2-6 fault flags X Y THETA L R")
+    names = ["X", "Y", "THETA", "VX", "VY", "OMEGA"]
+    for i in range(6):
+        p.output(f"DIAG_X_HAT_{i}", x_new[i], doc=f"estimate of {names[i]}")
+    for j in (0, 1):
+        p.output(f"DIAG_ETA_HAT_{j}", select(active, eta_new[j], etas[j]),
+                 doc="efficiency estimate")
+    for r in range(3):
+        p.output(f"DIAG_D_HAT_{r}", select(active, d_new[r], ds[r]), doc="disturbance")
+    p.output("DIAG_V_D", v_d, doc="desired speed [m/s]")
+    p.output("DIAG_OMEGA_D", w_d, doc="desired yaw rate [rad/s]")
+    return p.finish()

@@ -1,0 +1,76 @@
+"""The controller's nominal model f(x, u) in the DSL (``firmware_model.lpv.nominal_rhs``,
+MODEL.md §2-3): friction regularised with eps, side-slip force and torque, no track slip.
+
+Fixed point: the friction terms g v = F0 v / (|v| + eps) are formed as F0 times the ratio
+v / (|v| + eps) in [-1, 1] (exact rewriting), so no 1 / eps = 100 range reaches the products;
+the side-slip ratio v_y / v_x is taken for |v_x| >= eps only (as the reference does), declared
+in +-2 (a side-slip angle of 63 degrees: a saturation site that E1-E4 never reach).
+"""
+
+from __future__ import annotations
+
+from firmware_model.fixed.dsl import ProgramBuilder, Sig, bound, divide, maximum, select, sqrt
+
+__all__ = ["nominal_rhs", "nominal_rhs_actuated", "friction"]
+
+RATIO_MAX = 2.0
+
+
+def friction(p: ProgramBuilder, veh, vx: Sig, vy: Sig, w: Sig):
+    """(gL vL + gR vR, gR vR - gL vL, (gL + gR) vy) with g = F0 / (|v| + eps)."""
+    hB, eps, F0 = veh.half_B, veh.eps_friction, veh.rolling_force
+    vL = vx - w * p.const(hB)
+    vR = vx + w * p.const(hB)
+    dL = abs(vL) + p.const(eps)
+    dR = abs(vR) + p.const(eps)
+    rL = bound(divide(vL, dL, -1.01, 1.01), -1.0, 1.0)
+    rR = bound(divide(vR, dR, -1.01, 1.01), -1.0, 1.0)
+    iL = divide(p.const(1.0), dL, 0.0, 1.01 / eps)
+    iR = divide(p.const(1.0), dR, 0.0, 1.01 / eps)
+    sum_gv = (rL + rR) * p.const(F0)
+    diff_gv = (rR - rL) * p.const(F0)
+    g_vy = (iL + iR) * vy * p.const(F0)
+    return sum_gv, diff_gv, g_vy
+
+
+def _side_slip(p: ProgramBuilder, veh, vx: Sig, vy: Sig, w: Sig):
+    """(F_l, tau_s) of ``lpv.nominal_rhs``, zero for |v_x| < eps."""
+    eps = veh.eps_friction
+    moving = abs(vx) >= p.const(eps)
+    avx = maximum(abs(vx), eps)
+    ratio = divide(vy, avx, -RATIO_MAX, RATIO_MAX)
+    ratio = select(vx < p.const(0.0), -ratio, ratio)          # v_y / v_x
+    v = sqrt(vx * vx + vy * vy)
+    F_l = abs(w) * v * ratio * p.const(veh.M)
+    D = w * v * ratio * p.const(veh.L / (2.0 * veh.gamma_t * veh.g))
+    tau_s = F_l * D
+    zero = p.const(0.0)
+    return select(moving, F_l, zero), select(moving, tau_s, zero)
+
+
+def nominal_rhs(p: ProgramBuilder, veh, x, u, c: Sig, s: Sig):
+    """The six rows of f(x, u) with (c, s) = (cos, sin) of x[2] given (computed once per
+    sub-step by the caller)."""
+    _, _, _, vx, vy, w = x
+    tL, tR = u
+    sum_gv, diff_gv, g_vy = friction(p, veh, vx, vy, w)
+    F_l, tau_s = _side_slip(p, veh, vx, vy, w)
+    F_dx = (tL + tR) * p.const(veh.force_per_torque)
+    tau_d = (tR - tL) * p.const(veh.yaw_per_torque)
+    return (
+        vx * c - vy * s,
+        vx * s + vy * c,
+        w,
+        (F_dx - sum_gv) * p.const(1.0 / veh.M) + vy * w,
+        (F_l - g_vy) * p.const(1.0 / veh.M) - vx * w,
+        (tau_d - diff_gv * p.const(veh.half_B) - tau_s) * p.const(1.0 / veh.I),
+    )
+
+
+def nominal_rhs_actuated(p: ProgramBuilder, veh, x) -> tuple[Sig, Sig]:
+    """Rows v_x' and omega' of f(x, 0) (the sliding-mode law's drift f_a)."""
+    _, _, _, vx, vy, w = x
+    sum_gv, diff_gv, _ = friction(p, veh, vx, vy, w)
+    _, tau_s = _side_slip(p, veh, vx, vy, w)
+    return (vy * w - sum_gv * p.const(1.0 / veh.M),
+            (-(diff_gv * p.const(veh.half_B)) - tau_s) * p.const(1.0 / veh.I))

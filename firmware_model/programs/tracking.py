@@ -1,0 +1,133 @@
+"""The tracking law of the fault-tolerant controller in the DSL: reference differentiation,
+kinematic outer law, adaptive sliding-mode inner law.
+
+Mirrors ``firmware_model.reference.tracking.TrackingLaw`` (MODEL.md §4-§5), with the inner law
+of ``reference.sliding_mode.SlidingModeLaw`` (paper eqs. 58-64 with the decisions written
+there) and the kinematic law of ``reference.kinematic`` (Kanayama). Three FUNCTION_BLOCKs:
+``RefDifferentiator`` (reference point -> theta_r, v_r, omega_r), ``KinematicLaw`` (pose error
+-> v_d, omega_d, and their derivative from a differentiator) and ``SlidingModeLaw``
+(torques).
+"""
+
+from __future__ import annotations
+
+from firmware_model.fixed.dsl import ProgramBuilder, Sig, divide, limit, maximum, select, sqrt
+from firmware_model.fixed.mathlib import PI, atan2, hypot, sin_cos, wrap
+from firmware_model.programs.differentiator import DifferentiatorGains, differentiator_channel
+from firmware_model.programs.model import nominal_rhs_actuated
+from firmware_model.reference.sliding_mode import actuated_input_matrix
+
+__all__ = ["reference_block", "kinematic_block", "sliding_mode_block"]
+
+SRC = "firmware_model/reference/tracking.py"
+
+
+def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig):
+    """Differentiate the reference point: (theta_r, v_r, omega_r) (``TrackingLaw.reference``).
+
+    ``first``: the tracking law's first scan (differentiators start at the sample)."""
+    T = params.timing.controller_period
+    dg = DifferentiatorGains(T)
+    with p.block("RefDifferentiator", doc="fixed-time differentiator on the reference point "
+                 "and on its unwrapped heading", source=SRC,
+                 equations="MODEL.md §4 (differentiator), §7 (implicit discretisation)"):
+        _, dx = differentiator_channel(p, "ref_x", x_r, first, dg, -1000.0, 1000.0, 5.0)
+        _, dy = differentiator_channel(p, "ref_y", y_r, first, dg, -1000.0, 1000.0, 5.0)
+        v_r = hypot(dx, dy)
+        th_prev = p.state("theta_prev", -PI, PI, doc="last reference heading")
+        th = select(v_r > p.const(1e-3), atan2(dy, dx), th_prev)
+        unwrapped = p.state("theta_unwrapped", -1000.0, 1000.0,
+                            doc="reference heading, unwrapped")
+        unw = (unwrapped + wrap(th - th_prev)).clamp(-1000.0, 1000.0)
+        th_prev.next(th)
+        unwrapped.next(unw)
+        _, w_r = differentiator_channel(p, "ref_heading", unw, first, dg, -1000.0, 1000.0,
+                                        5.0)
+    return th, v_r, w_r
+
+
+def kinematic_block(p: ProgramBuilder, params, gains, x_hat, x_r: Sig, y_r: Sig,
+                    th_r: Sig, v_r: Sig, w_r: Sig, first: Sig):
+    """Course-angle Kanayama law and the command differentiator (``TrackingLaw.step``).
+
+    Returns (v_d, omega_d, dv_d, domega_d)."""
+    T = params.timing.controller_period
+    with p.block("KinematicLaw", doc="pose error in the body frame (course angle theta + "
+                 "beta) to desired body velocities; differentiator on the command",
+                 source=SRC + ", firmware_model/reference/kinematic.py",
+                 equations="MODEL.md §5 (nonholonomy decision: Kanayama outer law)"):
+        X, Y, th, vx, vy = x_hat[0], x_hat[1], x_hat[2], x_hat[3], x_hat[4]
+        # beta = atan(v_y / v_x) for v_x > 0.1 (atan2 with a positive x is the same)
+        moving = vx > p.const(0.1)
+        beta = select(moving, atan2(vy, maximum(vx, 0.1)), p.const(0.0))
+        course = wrap(th + beta)
+        s, c = sin_cos(course)
+        dX = (x_r - X).clamp(-20.0, 20.0)
+        dY = (y_r - Y).clamp(-20.0, 20.0)
+        ex = c * dX + s * dY
+        ey = c * dY - s * dX
+        eth = wrap(th_r - course)
+        s_e, c_e = sin_cos(eth)
+        g = gains
+        v_d = limit(-g.v_max, v_r * c_e + ex * p.const(g.k_x), g.v_max)
+        vs = maximum(abs(v_r), 0.2)
+        w_d = limit(-g.omega_max, w_r + vs * (ey * p.const(g.k_y) + s_e * p.const(g.k_theta)),
+                    g.omega_max)
+        dg = DifferentiatorGains(T)
+        _, dv = differentiator_channel(p, "cmd_v", v_d, first, dg, -5.0, 5.0, 20.0)
+        _, dw = differentiator_channel(p, "cmd_w", w_d, first, dg, -5.0, 5.0, 20.0)
+    return v_d, w_d, dv, dw
+
+
+def _layered(p: ProgramBuilder, e: Sig, eps: float) -> Sig:
+    """layered_power(e, 1/2, eps) + layered_power(e, 3/2, eps) (``sliding_mode``):
+    e / sqrt(max(|e|, eps)) + e sqrt(max(|e|, eps))."""
+    r = sqrt(maximum(abs(e), eps))
+    return divide(e, r, -10.0, 10.0) + e * r
+
+
+def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d, w_d, dv, dw):
+    """The adaptive sliding-mode inner law on (v_x, omega) (``SlidingModeLaw.step``).
+
+    Returns (tau_L, tau_R)."""
+    veh = params.vehicle
+    T = params.timing.controller_period
+    sg = gains.sliding
+    with p.block("SlidingModeLaw", doc="adaptive fixed-time sliding mode on (v_x, omega) "
+                 "with the disturbance and efficiency estimates",
+                 source="firmware_model/reference/sliding_mode.py",
+                 equations="MODEL.md §5 (paper eqs. 58-64, boundary-layer decision §7)"):
+        eps = sg.eps_s
+        f_v, f_w = nominal_rhs_actuated(p, veh, x_hat)
+        e = ((x_hat[3] - v_d).clamp(-10.0, 10.0), (x_hat[5] - w_d).clamp(-10.0, 10.0))
+        rho = [_layered(p, e[i], eps) for i in (0, 1)]
+        ints = [p.state(f"smc_int_{k}", -sg.int_limit, sg.int_limit,
+                        doc="integral of the signed powers") for k in ("v", "w")]
+        s = [e[i] + ints[i] * p.const(sg.beta_c) for i in (0, 1)]
+        ns = maximum(hypot(s[0], s[1]), eps)
+        rns = sqrt(ns)
+        f1 = divide(p.const(sg.k_c1), rns, 0.0, 1.01 * sg.k_c1 / eps**0.5)  # k_c1 ns^(p-1)
+        f2 = rns * p.const(sg.k_c2)                                   # k_c2 ns^(q-1)
+        f_a = (f_v, f_w)
+        xd_dot = (dv, dw)
+        w = []
+        for i in (0, 1):
+            sat = limit(-1.0, s[i] * p.const(1.0 / sg.eps_s), 1.0)
+            wi = (xd_dot[i] - f_a[i] - rho[i] * p.const(sg.beta_c) - d_hat[i]
+                  - (f1 + f2) * s[i] - sat * p.const(sg.k_c3))
+            w.append(wi.clamp(-200.0, 200.0))
+        (a, b), (c, d) = actuated_input_matrix(veh)
+        det = a * d - b * c
+        Bi = ((d / det, -b / det), (-c / det, a / det))
+        lim = veh.tau_max
+        taus = []
+        for i in (0, 1):
+            u = w[0] * p.const(Bi[i][0]) + w[1] * p.const(Bi[i][1])
+            # LIMIT(u / eta) = LIMIT(LIMIT(u, +-lim) / eta) for eta in (0, 1]: the quotient
+            # then stays within lim / eta_min
+            u_c = limit(-lim, u, lim)
+            tau = divide(u_c, maximum(eta[i], 1e-3), -5.0 * lim, 5.0 * lim)
+            taus.append(limit(-lim, tau, lim))
+        for i in (0, 1):
+            ints[i].next(limit(-sg.int_limit, ints[i] + rho[i] * p.const(T), sg.int_limit))
+    return taus[0], taus[1]
