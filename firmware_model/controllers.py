@@ -19,8 +19,8 @@ from firmware_model.reference.ftc import FTC, FTCGains
 from firmware_model.reference.pid import PID, PIDGains
 from firmware_model.reference.smc import SMC, SMCGains
 
-__all__ = ["CONTROLLERS", "UnknownControllerError", "make_controller", "tuned_gains",
-           "TUNED_GAINS_FILE", "gains_class"]
+__all__ = ["CONTROLLERS", "BASE_CONTROLLERS", "UnknownControllerError", "make_controller",
+           "tuned_gains", "TUNED_GAINS_FILE", "gains_class"]
 
 TUNED_GAINS_FILE = Path(__file__).with_name("data") / "tuned_gains.json"
 
@@ -38,6 +38,8 @@ _REGISTRY: dict[str, tuple[type, type]] = {
 #: Fixed-point twins (``firmware_model.programs``): "<name>-fixed" runs the S7-1200 program
 #: bit-exactly, "<name>-real" the same program in REAL (IEEE single precision).
 FIXED_PROGRAMS = ("pid", "smc", "ftc")
+#: The float controllers (what ``tune all`` and ``reproduce`` run by default).
+BASE_CONTROLLERS = tuple(_REGISTRY)
 for _base in FIXED_PROGRAMS:
     for _suffix in ("fixed", "real"):
         _REGISTRY[f"{_base}-{_suffix}"] = _REGISTRY[_base]

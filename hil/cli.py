@@ -13,7 +13,12 @@ import math
 import sys
 from importlib import metadata
 
-from firmware_model.controllers import CONTROLLERS, UnknownControllerError, make_controller
+from firmware_model.controllers import (
+    BASE_CONTROLLERS,
+    CONTROLLERS,
+    UnknownControllerError,
+    make_controller,
+)
 from firmware_model.gains import GainFileError
 from firmware_model.params import DEFAULT
 from hil.faults import FaultSchedule, FaultScheduleError
@@ -99,7 +104,7 @@ def cmd_synthesize(args) -> int:
 def cmd_tune(args) -> int:
     from hil.tuning import save_tuned, tune
 
-    names = CONTROLLERS if args.controller == "all" else [args.controller]
+    names = BASE_CONTROLLERS if args.controller == "all" else [args.controller]
     results = {}
     for name in names:
         make_controller(name)  # validates the name before the long run
@@ -148,6 +153,54 @@ def progress_bar(description: str):
         prog.update(task, completed=k, total=n)
 
     return prog, update
+
+
+def cmd_budget(args) -> int:
+    """``tmv-ftc budget``: per block, operation counts, time at 16 MHz and memory; exit 1
+    when the program exceeds the target's share of the scan period or its memory budget."""
+    from firmware_model.fixed.cost import program_cost
+    from firmware_model.fixed.targets import S7_1200, UnknownTargetError, get_target
+    from firmware_model.programs.registry import UnknownProgramError, build_program
+
+    try:
+        target = get_target(args.target)
+        build_target = S7_1200 if target.real else target
+        prog = build_program(args.controller, target=build_target)
+    except (UnknownTargetError, UnknownProgramError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.period_ms is not None and not (args.period_ms > 0 and math.isfinite(args.period_ms)):
+        raise UsageError(f"--period-ms must be a positive number, got {args.period_ms!r}")
+    cost = program_cost(prog, target, args.period_ms)
+    out = cost.to_json()
+    out["controller"] = args.controller
+    out["gains_hash"] = prog.gains_hash
+    out["saturation_sites"] = len(prog.sites)
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        rows = []
+        for blk in out["blocks"]:
+            ins = blk["instructions"]
+            rows.append({"block": blk["name"], "word": ins.get("word", 0),
+                         "real": ins.get("real", 0), "bit": ins.get("bit", 0),
+                         "ops": sum(blk["ops"].values()), "us": blk["time_us"],
+                         "share": f"{100 * blk['share_of_period']:.1f} %",
+                         "bytes": blk["state_bytes"]})
+        rows.append({"block": "total", "us": out["total_us"],
+                     "share": f"{100 * out['share_of_period']:.1f} %",
+                     "bytes": out["state_bytes"]})
+        print_table(rows, [("block", "block"), ("ops", "IR ops"), ("word", "word ins"),
+                           ("real", "real ins"), ("bit", "bit ins"), ("us", "time [us]"),
+                           ("share", "of scan"), ("bytes", "state [B]")],
+                    title=f"{args.controller} on {target.name}, {cost.period_ms:g} ms scan, "
+                          f"{target.clock_hz / 1e6:g} MHz")
+        verdict = "within" if cost.within_budget else "OVER"
+        print(f"state {out['state_bytes']} B + tables {out['const_bytes']} B = "
+              f"{out['memory_bytes']} B of {out['memory_budget_bytes']} B; "
+              f"{100 * out['share_of_period']:.1f} % of the scan (limit "
+              f"{100 * target.max_share:.0f} %): {verdict} budget")
+        print(f"instruction times: {target.source}")
+    return 0 if cost.within_budget else 1
 
 
 def cmd_reproduce(args) -> int:
@@ -216,13 +269,20 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("reproduce", help="run the paper's experiments for every controller "
                        "and seed; write a results table and figures")
     r.add_argument("--scenarios", default="E1,E2,E3,E4,E4-paper")
-    r.add_argument("--controllers", default=",".join(CONTROLLERS))
+    r.add_argument("--controllers", default=",".join(BASE_CONTROLLERS))
     r.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1")
     r.add_argument("--out", default=None, help="directory for results.md/json and figures")
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--no-figures", action="store_true")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_reproduce)
+    b = sub.add_parser("budget", help="operation counts, S7-1200 scan time and memory of a "
+                       "fixed-point controller program")
+    b.add_argument("--target", default="s7-1200", help="s7-1200, s7-1200-real or lint")
+    b.add_argument("--controller", default="ftc", help="ftc, pid or smc")
+    b.add_argument("--period-ms", type=float, default=None, help="scan period (default 10)")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(func=cmd_budget)
     return p
 
 

@@ -1,0 +1,131 @@
+"""The ftc controller as a fixed-point program (issue 4): structure, closed loop against the
+float reference in each executor mode, the S7-1200 budget and the input stage."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from firmware_model.controllers import make_controller
+from firmware_model.fixed.cost import program_cost
+from firmware_model.fixed.dsl import ProgramBuilder
+from firmware_model.fixed.ir import TableFormatError
+from firmware_model.fixed.targets import LINT_TARGET, S7_1200, S7_1200_REAL
+from firmware_model.interface import Measurement, Reference
+from firmware_model.programs.registry import build_program, make_fixed_controller
+from hil.cli import main
+from hil.runner import run
+from hil.scenarios import get_scenario
+
+BLOCKS = ["InputLatch", "FaultIsolation", "GainSchedule", "ObserverHierarchy",
+          "EfficiencyObserver", "RefDifferentiator", "KinematicLaw", "SlidingModeLaw",
+          "Arming"]
+
+
+@pytest.fixture(scope="module")
+def prog():
+    return build_program("ftc")
+
+
+def test_blocks_mirror_the_reference_in_scan_order(prog):
+    assert [b.name for b in prog.blocks] == BLOCKS
+    for b in prog.blocks:
+        assert b.source and b.equations, b.name
+    assert prog.gains_hash and len(prog.gains_hash) == 16
+
+
+def test_program_text_is_deterministic(prog):
+    assert build_program("ftc").text() == prog.text()
+
+
+def test_inputs_and_outputs_are_the_process_image(prog):
+    names = [n.attrs["name"] for n in prog.inputs]
+    assert names[:7] == ["GNSS_X", "GNSS_Y", "GNSS_THETA", "ENC_L", "ENC_R", "REF_X", "REF_Y"]
+    assert names[7:] == ["VALID_X", "VALID_Y", "VALID_THETA", "VALID_L", "VALID_R"]
+    outs = [name for name, _, _ in prog.outputs]
+    assert outs[:3] == ["TAU_L", "TAU_R", "STATUS"]
+
+
+def _closed_loop(name_or_ctrl, scenario="E1", duration=20.0, seed=0):
+    ctrl = make_controller(name_or_ctrl) if isinstance(name_or_ctrl, str) else name_or_ctrl
+    res = run(get_scenario(scenario), ctrl, seed=seed, duration=duration)
+    return res.metrics, ctrl
+
+
+@pytest.fixture(scope="module")
+def float_e1():
+    return _closed_loop("ftc")[0]
+
+
+@pytest.mark.parametrize("mode", ["ideal", "real32"])
+def test_ideal_and_real_modes_track_the_float_reference(mode, float_e1):
+    """The program is the reference controller: evaluated in float64 (exact constants) or in
+    IEEE single precision it gives the same closed loop within 5 mm, and no saturation site
+    fires."""
+    m, ctrl = _closed_loop(make_fixed_controller("ftc", mode=mode))
+    assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.005
+    assert abs(m["rms_pos_err_ss_m"] - float_e1["rms_pos_err_ss_m"]) < 0.005
+    assert ctrl.saturations() == []
+
+
+def test_lint_target_fixed_point_is_close(float_e1):
+    """With 64-bit products (LINT targets) the integer program stays within 2 cm."""
+    m, ctrl = _closed_loop(make_fixed_controller("ftc", mode="fixed", target=LINT_TARGET))
+    assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.02
+
+
+@pytest.mark.xfail(strict=True, reason="issue 4 open: on the S7-1200 (no LINT) the 32-bit "
+                   "products keep ~15 bits of each operand; the observer's state-dependent "
+                   "products need split multiplies (docs/firmware.md)")
+def test_s7_1200_fixed_point_meets_the_5mm_target(float_e1):
+    m, ctrl = _closed_loop("ftc-fixed")
+    assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.005
+
+
+def test_budget_json_and_exit_status(capsys):
+    rc = main(["budget", "--target", "s7-1200", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    for key in ("target", "period_ms", "total_us", "share_of_period", "state_bytes",
+                "const_bytes", "blocks"):
+        assert key in out
+    assert [b["name"] for b in out["blocks"]][1:] == BLOCKS
+    assert out["state_bytes"] + out["const_bytes"] <= 64 * 1024
+    # the scan-time budget is not met yet (issue 4 open): the command says so by its status
+    assert rc == (0 if out["share_of_period"] <= 0.5 else 1)
+
+
+def test_budget_rejects_unknown_target(capsys):
+    assert main(["budget", "--target", "s7-300"]) == 2
+    assert "unknown target 's7-300'" in capsys.readouterr().err
+
+
+def test_real_profile_is_cheaper_than_fixed_on_the_s7_1200(prog):
+    fixed = program_cost(prog, S7_1200)
+    real = program_cost(prog, S7_1200_REAL)
+    assert real.total_us < fixed.total_us
+    assert program_cost(prog, S7_1200, 5.0).share == pytest.approx(2 * fixed.share)
+
+
+def test_gain_table_outside_its_format_is_refused():
+    p = ProgramBuilder("t", S7_1200)
+    with pytest.raises(TableFormatError, match=r"^table 'L_x_0_0': entry 3 = 7\.5 is outside"):
+        p.table("L_x_0_0", [0.1, 0.2, 0.3, 7.5], lo=-2.0, hi=2.0)
+    with pytest.raises(TableFormatError,
+                       match=r"^table 'big': entry 1 = 1000000000000\.0 does not fit Q0"):
+        p.table("big", [0.0, 1e12], frac=0, lo=-1e13, hi=1e13)
+
+
+def test_nan_and_out_of_range_inputs_never_reach_the_program():
+    ctrl = make_controller("ftc-fixed")
+    ref = Reference(10.0, 0.0)
+    good = Measurement(10.0, 0.0, math.pi / 2, 0, 0)
+    for _ in range(5):
+        ctrl.step(good, ref)
+    bad = Measurement(math.nan, 1e9, math.inf, 0, 0)
+    for _ in range(5):
+        tau = ctrl.step(bad, ref)
+        assert all(math.isfinite(t) and abs(t) <= 40.0 for t in tau)
+    assert ctrl.stage.rejected == 10   # x and theta, five scans
+    assert ctrl.stage.clamped == 5     # y beyond +-1000 m, clamped (and not valid: y stays)
