@@ -13,11 +13,11 @@ Declared ranges (the saturation sites they create never fire in E1-E4; ``tests``
 
 * a position error (reference minus GNSS position) beyond +-``POS_ERR`` m per axis is
   clamped: the loops then steer toward the reference at their speed limits anyway;
-* the reference moves at most ``REF_SPEED`` m/s (5x the vehicle's speed limit), accelerates
+* the reference moves at most ``REF_SPEED`` m/s (2.5x the vehicle's speed limit), accelerates
   at most ``REF_ACCEL`` m/s^2 (the fit's start-up transient, a reference starting at
-  1.4 m/s from standstill, peaks at 25 m/s^2) and turns at most at ``REF_YAW_RATE`` rad/s:
-  beyond (a jump of the planner) the estimator's values are clamped and latch its overflow
-  flags.
+  1.4 m/s from standstill, peaks at 17.5 m/s^2 per axis) and turns at most at
+  ``REF_YAW_RATE`` rad/s: beyond (a jump of the planner) the estimator's values are clamped
+  and latch its overflow flags.
 """
 
 from __future__ import annotations
@@ -25,11 +25,20 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass
+from fractions import Fraction
 
-import numpy as np
-
-from firmware_model.fixed.dsl import ProgramBuilder, Sig, divide, limit, maximum, select, sqrt
+from firmware_model.fixed.dsl import (
+    ProgramBuilder,
+    Sig,
+    bound,
+    divide,
+    limit,
+    maximum,
+    select,
+    sqrt,
+)
 from firmware_model.fixed.mathlib import PI, atan2, sin_cos, wrap
 from firmware_model.params import Params, params_hash
 from firmware_model.programs.process_image import (
@@ -40,22 +49,22 @@ from firmware_model.programs.process_image import (
 )
 from firmware_model.reference.common import ReferenceEstimator
 
-__all__ = ["POS_ERR", "REF_SPEED", "REF_ACCEL", "REF_YAW_RATE", "REF_STEP", "Latched", "RefKinematics",
-           "input_latch_block", "ref_estimator_block", "ref_kinematics", "body_speeds",
-           "body_errors", "kanayama", "allocate", "torque_output", "fine_mul", "gains_hash"]
+__all__ = ["POS_ERR", "REF_SPEED", "REF_ACCEL", "REF_YAW_RATE", "REF_STEP", "Latched",
+           "RefKinematics", "input_latch_block", "ref_estimator_block", "ref_kinematics",
+           "body_speeds", "body_errors", "kanayama", "allocate", "torque_output", "fine_mul",
+           "gains_hash"]
 
 SRC_COMMON = "firmware_model/reference/common.py"
-SRC_KINEMATIC = "firmware_model/reference/kinematic.py"
 
 #: Largest position error per axis the loops see [m] (clamped beyond).
 POS_ERR = 50.0
 #: Largest reference speed [m/s] and acceleration [m/s^2] the estimator handles.
-REF_SPEED = 10.0
-REF_ACCEL = 50.0
+REF_SPEED = 5.0
+REF_ACCEL = 30.0
 #: Largest reference yaw rate [rad/s] (the vehicle turns at most at omega_max = 1.5 rad/s).
 REF_YAW_RATE = 5.0
 #: Largest distance between the newest reference point and one of the window [m]
-#: (REF_SPEED over the 10 periods of the window, with margin).
+#: (REF_SPEED over the 10 periods of the window).
 REF_STEP = 0.5
 #: Smallest reference speed [m/s] with a heading (``ReferenceEstimator.kinematics``).
 V_HEADING = 1e-3
@@ -76,7 +85,7 @@ def fine_mul(a: Sig, b: Sig, step: float) -> Sig:
     a_lo * b). A split multiply in 32-bit operations: on the S7-1200 a plain product of two
     full-range DINTs keeps about 15 bits of each operand, which for a wide declared range is
     a coarse absolute resolution near zero."""
-    k = -int(round(np.log2(step)))
+    k = -round(math.log2(step))
     if 2.0**-k != step:
         raise ValueError(f"fine_mul: step {step!r} is not a power of two")
     a_hi = a.to(k)
@@ -127,7 +136,7 @@ def body_speeds(p: ProgramBuilder, params: Params, count_l: Sig, count_r: Sig):
     v_x = r (Omega_L + Omega_R) / 2, omega = r (Omega_R - Omega_L) / B with
     Omega = pulses * 2 pi / (ppr T). The pulse sum and difference are exact integers."""
     veh = params.vehicle
-    k = 2.0 * np.pi / (params.sensors.encoder_ppr * params.timing.controller_period)
+    k = 2.0 * math.pi / (params.sensors.encoder_ppr * params.timing.controller_period)
     v = ((count_l + count_r) * p.const(0.5 * veh.r * k)).named("v_meas")
     w = ((count_r - count_l) * p.const(veh.r * k / veh.B)).named("omega_meas")
     return v, w
@@ -149,28 +158,46 @@ class RefKinematics:
     dv: Sig | None = None
 
 
-def _sg_channel(p: ProgramBuilder, name: str, x: Sig, started: Sig, wv, wa):
+def _integer_weights(w, scale: float):
+    """Weights ``w`` as integers over a common denominator: w = a / (D scale) (the
+    least-squares weights of equally spaced points are rational). Returns (a, D); refuses
+    weights that are not (to 1e-9)."""
+    ws = [float(v) * scale for v in w]
+    D = math.lcm(*(Fraction(v).limit_denominator(100000).denominator for v in ws))
+    a = [round(v * D) for v in ws]
+    if any(abs(v * D - k) > 1e-6 for v, k in zip(ws, a)):
+        raise ValueError("reference estimator: the fit's weights are not rational")
+    return a, D
+
+
+def _sg_channel(p: ProgramBuilder, name: str, x: Sig, started: Sig, wv, wa, T: float):
     """One axis of the Savitzky-Golay estimator: a delay line of the last ``n - 1`` points
     and the weighted sums of their distances to the newest point (the weights of a
     derivative sum to zero, so the sum over distances is the same value with a small range).
-    On the first scan the line is filled with the point (``ReferenceEstimator.update``)."""
-    n = len(wv)
+    The weights are integers over a common denominator (``_integer_weights``), so both sums
+    are exact; one ``fine_mul`` by 1 / (D T) resp. 1 / (D' T^2) scales each. On the first
+    scan the line is filled with the point (``ReferenceEstimator.update``)."""
+    ia, Dv = _integer_weights(wv, T)
+    ib, Da = _integer_weights(wa, T * T)
+    n = len(ia)
     hist = [p.state(f"{name}_{i}", -POS_RANGE, POS_RANGE, frac=x.frac,
                     doc=f"reference point {i} periods ago") for i in range(1, n)]
     # point i periods ago (the newest point on the first scan)
     cur = [select(started, h, x) for h in hist]
-    dv_sum = da_sum = None
+    sv = sa = None
     for i, xi in enumerate(cur, start=1):
         d = (xi - x).clamp(-REF_STEP, REF_STEP, frac=x.frac)
         j = n - 1 - i                      # weight index: 0 = oldest, n-1 = newest
-        tv, ta = d * p.const(wv[j]), d * p.const(wa[j])
-        dv_sum = tv if dv_sum is None else dv_sum + tv
-        da_sum = ta if da_sum is None else da_sum + ta
+        tv, ta = d * p.const(float(ia[j]), frac=0), d * p.const(float(ib[j]), frac=0)
+        sv = tv if sv is None else sv + tv
+        sa = ta if sa is None else sa + ta
     hist[0].next(x)
     for i in range(1, n - 1):
         hist[i].next(cur[i - 1])
-    return (dv_sum.clamp(-REF_SPEED, REF_SPEED).named(f"d{name}"),
-            da_sum.clamp(-REF_ACCEL, REF_ACCEL).named(f"dd{name}"))
+    dx = fine_mul(sv, p.const(1.0 / (Dv * T)), 2.0**-2)
+    ddx = fine_mul(sa, p.const(1.0 / (Da * T * T)), 2.0**-4)
+    return (dx.clamp(-REF_SPEED, REF_SPEED).named(f"d{name}"),
+            ddx.clamp(-REF_ACCEL, REF_ACCEL).named(f"dd{name}"))
 
 
 def ref_estimator_block(p: ProgramBuilder, params: Params, x_r: Sig, y_r: Sig,
@@ -179,16 +206,16 @@ def ref_estimator_block(p: ProgramBuilder, params: Params, x_r: Sig, y_r: Sig,
     one-sided quadratic least-squares fit (Savitzky-Golay) of ``ReferenceEstimator.update``;
     with ``kinematics`` also heading, speed, yaw rate and speed derivative
     (``ReferenceEstimator.kinematics``, see ``ref_kinematics``)."""
-    est = ReferenceEstimator(params.timing.controller_period, window)
-    wv, wa = est._wv, est._wa
+    T = params.timing.controller_period
+    est = ReferenceEstimator(T, window)
     with p.block("RefEstimator", doc="reference velocity and acceleration: quadratic "
                  f"least-squares fit over the last {window} reference points",
                  source=SRC_COMMON + " (ReferenceEstimator)",
                  equations="MODEL.md §5 (reference velocity for the tracking laws)"):
         started = p.state("ref_started", boolean=True, doc="the delay line holds points")
-        dx, ddx = _sg_channel(p, "ref_x", x_r, started, wv, wa)
-        dy, ddy = _sg_channel(p, "ref_y", y_r, started, wv, wa)
-        started.next(started | ~started)
+        dx, ddx = _sg_channel(p, "ref_x", x_r, started, est._wv, est._wa, T)
+        dy, ddy = _sg_channel(p, "ref_y", y_r, started, est._wv, est._wa, T)
+        started.next(started | ~started)   # TRUE from the second scan on
         out = RefKinematics(dx, dy, ddx, ddy)
         if kinematics:
             ref_kinematics(p, out)
@@ -200,9 +227,16 @@ def ref_kinematics(p: ProgramBuilder, r: RefKinematics) -> RefKinematics:
     (``ReferenceEstimator.kinematics``): with V = (dx, dy), v = |V|; when v > 1e-3
     theta = atan2(dy, dx), omega = (dx ddy - dy ddx) / v^2, dv = (dx ddx + dy ddy) / v;
     otherwise the last heading is held (``has_heading`` is FALSE until there was one) and
-    omega = dv = 0. Fills ``r`` and returns it."""
+    omega = dv = 0. Fills ``r`` and returns it.
+
+    Fixed point: omega and dv are formed with the unit vector u = V / v, omega =
+    (u_x ddy - u_y ddx) / v and dv = u_x ddx + u_y ddy (the same values): a quotient by v^2
+    down to 1e-6 would leave the quotient a few bits."""
     dx, dy, ddx, ddy = r.dx, r.dy, r.ddx, r.ddy
-    v2 = (dx * dx + dy * dy).named("ref_v2")
+    step = 2.0**-4
+    # a square formed by fine_mul is >= 0 (its parts have the sign of the operand), which
+    # the interval analysis does not see: MAX(.., 0) tells it
+    v2 = maximum(fine_mul(dx, dx, step) + fine_mul(dy, dy, step), 0.0).named("ref_v2")
     v = sqrt(v2).named("v_r")
     moving = v > p.const(V_HEADING)
     th_prev = p.state("ref_theta_last", -PI, PI, doc="last reference heading")
@@ -211,11 +245,13 @@ def ref_kinematics(p: ProgramBuilder, r: RefKinematics) -> RefKinematics:
     th_prev.next(theta)
     has = moving | had
     had.next(has)
-    num_w = dx * ddy - dy * ddx
-    num_v = dx * ddx + dy * ddy
-    omega = divide(num_w, maximum(v2, V_HEADING**2), -REF_YAW_RATE, REF_YAW_RATE)
-    # |dv| <= |(ddx, ddy)| <= sqrt(2) REF_ACCEL
-    dv = divide(num_v, maximum(v, V_HEADING), -1.5 * REF_ACCEL, 1.5 * REF_ACCEL)
+    vg = maximum(v, V_HEADING)
+    # |V_i| / |V| <= 1; the truncated square root can make the quotient a little larger
+    ux = bound(divide(dx, vg, -1.01, 1.01), -1.0, 1.0).named("ref_ux")
+    uy = bound(divide(dy, vg, -1.01, 1.01), -1.0, 1.0).named("ref_uy")
+    cross = fine_mul(ddy, ux, step) - fine_mul(ddx, uy, step)
+    omega = divide(cross, vg, -REF_YAW_RATE, REF_YAW_RATE)
+    dv = fine_mul(ddx, ux, step) + fine_mul(ddy, uy, step)
     r.theta, r.has_heading, r.v = theta, has, v
     r.omega = select(moving, omega, 0.0).named("omega_r")
     r.dv = select(moving, dv, 0.0).named("dv_r")
@@ -248,14 +284,19 @@ def kanayama(p: ProgramBuilder, g, ex: Sig, ey: Sig, eth: Sig, v_r: Sig,
 
     The lateral/heading term is limited to what can still change omega_d: beyond
     +-(omega_max + |omega_r|max) / 0.2 the limited omega_d is the same, and the narrower
-    range keeps the product with the speed factor precise."""
+    range keeps the product with the speed factor precise. Every product with a wide-range
+    operand is a ``fine_mul`` (a plain product would truncate e_x, e_y to millimetres, a
+    bias of the commands)."""
     s_e, c_e = sin_cos(eth)
-    v_d = limit(-g.v_max, v_r * c_e + ex * p.const(g.k_x), g.v_max).named("v_d")
+    step = 2.0**-4
+    v_d = limit(-g.v_max, fine_mul(v_r, c_e, step) + fine_mul(ex, p.const(g.k_x), step),
+                g.v_max).named("v_d")
     vs = maximum(abs(v_r), 0.2)
     w_r_max = max(abs(omega_r.real_range[0]), abs(omega_r.real_range[1]))
     turn_lim = (g.omega_max + w_r_max) / 0.2
-    turn = limit(-turn_lim, ey * p.const(g.k_y) + s_e * p.const(g.k_theta), turn_lim)
-    w_d = limit(-g.omega_max, omega_r + vs * turn, g.omega_max).named("omega_d")
+    turn = limit(-turn_lim, fine_mul(ey, p.const(g.k_y), step) + s_e * p.const(g.k_theta),
+                 turn_lim)
+    w_d = limit(-g.omega_max, omega_r + fine_mul(turn, vs, step), g.omega_max).named("omega_d")
     return v_d, w_d
 
 

@@ -16,10 +16,11 @@ reference returns (0, 0) before its update); the reference estimator runs from t
 scan on, as in the reference.
 
 Declared ranges, beyond which a value saturates and latches its overflow flag (none is
-reached in E1-E4, ``tests/test_fixed_pid_smc.py``): position error +-50 m per axis, its
-change over one scan +-10 m (the derivative's input), integrals of the position error
-+-5 m s, of the speed error +-5 m, of the yaw-rate error +-2 rad; the world-frame velocity
-command +-20 m/s per axis (it is limited to v_max = 2 m/s after the rotation anyway).
+reached in E1-E4, seeds 0-4, ``tests/test_fixed_pid_smc.py``): position error +-50 m per
+axis, its change over one scan +-5 m (the derivative's input; 7 sigma of the E2-E4 GNSS
+noise), integrals of the position error +-5 m s, of the speed error +-5 m, of the yaw-rate
+error +-2 rad; the world-frame velocity command +-30 m/s per axis (E4 reaches 17 m/s: 6.8 m
+of initial error times K_p plus the pose noise; it is limited to v_max after the rotation).
 """
 
 from __future__ import annotations
@@ -43,11 +44,11 @@ __all__ = ["build"]
 SRC = "firmware_model/reference/pid.py"
 
 #: Declared ranges (module docstring).
-DE_STEP = 10.0       # |e(k) - e(k-1)| [m]
+DE_STEP = 5.0        # |e(k) - e(k-1)| [m]
 INT_E = 5.0          # [m s]
 INT_V = 5.0          # [m]
 INT_W = 2.0          # [rad]
-V_CMD = 20.0         # world-frame velocity command per axis [m/s]
+V_CMD = 30.0         # world-frame velocity command per axis [m/s]
 
 
 def build(params, gains, target=S7_1200):
@@ -83,7 +84,7 @@ def build(params, gains, target=S7_1200):
         has_dir = (lx * lx + ly * ly) > p.const(1e-8)
         e_th = select(has_dir, wrap(atan2(vy_cmd, vx_cmd) - th), 0.0).named("e_heading")
         v_raw = (fine_mul(vx_cmd, c, 2.0**-4) + fine_mul(vy_cmd, s, 2.0**-4)).named("v_raw")
-        w_raw = (e_th * p.const(g.k_theta)).named("omega_raw")
+        w_raw = fine_mul(e_th, p.const(g.k_theta), 2.0**-6).named("omega_raw")
         v_d = limit(-g.v_max, v_raw, g.v_max).named("v_d")
         w_d = limit(-g.omega_max, w_raw, g.omega_max).named("omega_d")
         outer_sat = ((v_raw > p.const(g.v_max)) | (v_raw < p.const(-g.v_max))
@@ -145,10 +146,10 @@ def _position_pid(p: ProgramBuilder, g, T: float, run, y, io, ref, int_e):
         de = p.state(f"de_{ax}", -de_max, de_max, doc="filtered error derivative [m/s]")
         e_prev = select(first, e, prev)
         step = (e - e_prev).clamp(-DE_STEP, DE_STEP)
-        de_new = de * p.const(1.0 - a) + step * p.const(a / T)
+        de_new = fine_mul(de, p.const(1.0 - a), 2.0**-4) + step * p.const(a / T)
         prev.next(select(run, e, prev))
         de.next(select(run, de_new, de))
-        vcmd = (vel_r + fine_mul(e, p.const(g.kp), 2.0**-6) + ie * p.const(g.ki)
+        vcmd = (vel_r + fine_mul(e, p.const(g.kp), 2.0**-6) + fine_mul(ie, p.const(g.ki), 2.0**-6)
                 + de_new * p.const(g.kd)).clamp(-V_CMD, V_CMD).named(f"V_{ax}")
         errs.append(e)
         cmds.append(vcmd)

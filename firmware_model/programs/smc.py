@@ -20,6 +20,8 @@ the reference estimator's.
 
 from __future__ import annotations
 
+import math
+
 from firmware_model.fixed.dsl import ProgramBuilder, as_bool_int, divide, limit, select
 from firmware_model.fixed.targets import S7_1200
 from firmware_model.programs.common import (
@@ -89,8 +91,8 @@ def _sliding_mode(p: ProgramBuilder, params, g, y, ref, v_d, w_d):
         v, w = body_speeds(p, params, y.count_l, y.count_r)
         s_v = (v_d - v).named("s_v")
         s_w = (w_d - w).named("s_w")
-        k_track = 2.0 * 3.141592653589793 / (params.sensors.encoder_ppr
-                                             * params.timing.controller_period) * veh.r
+        k_track = 2.0 * math.pi / (params.sensors.encoder_ppr
+                                   * params.timing.controller_period) * veh.r
         eps = veh.eps_friction
         sgn = []
         for side, cnt in (("l", y.count_l), ("r", y.count_r)):
@@ -99,8 +101,9 @@ def _sliding_mode(p: ProgramBuilder, params, g, y, ref, v_d, w_d):
         F0, hB = veh.rolling_force, veh.half_B
         resist = (sgn[0] + sgn[1]) * p.const(F0)
         tau_f = (sgn[1] - sgn[0]) * p.const(hB * F0)
-        sat_v = limit(-1.0, s_v * p.const(1.0 / g.phi_v), 1.0)
-        sat_w = limit(-1.0, s_w * p.const(1.0 / g.phi_w), 1.0)
+        # sat(s / phi) = LIMIT(-phi, s, phi) / phi: the limit first keeps s's bits
+        sat_v = limit(-g.phi_v, s_v, g.phi_v) * p.const(1.0 / g.phi_v)
+        sat_w = limit(-g.phi_w, s_w, g.phi_w) * p.const(1.0 / g.phi_w)
         force = (ref.dv * p.const(veh.M) + sat_v * p.const(veh.M * g.K_v)
                  + resist).named("force")
         yaw = (sat_w * p.const(veh.I * g.K_w) + tau_f).named("yaw_torque")
