@@ -7,8 +7,9 @@ codegen emits exactly one statement per node, ``codegen``), by class (``targets`
   word instruction; so is the node's own operation (add, multiply, divide, compare, select,
   limit, min/max, abs, table access, the move of a state, an input or an output);
 * a saturation site adds a LIMIT, a compare and a Boolean OR (the overflow latch);
-* the integer square root is 16 unrolled iterations of the digit-by-digit method, 6 word
-  instructions each, plus 2;
+* the integer square root (``ir.isqrt_plc``) is a guess from a binary compare cascade
+  (4 compares and one move on the executed path), five Newton steps of 4 word instructions
+  (a division, an add, a halving division, a MIN) and the zero guard (2): 27;
 * on the REAL profile arithmetic (add, sub, mul, div, sqrt) is one floating-point
   instruction, scalings vanish, and moves/compares/selects stay word instructions.
 
@@ -27,7 +28,7 @@ from firmware_model.fixed.targets import Target
 
 __all__ = ["BlockCost", "ProgramCost", "program_cost", "ISQRT_WORD_OPS"]
 
-ISQRT_WORD_OPS = 16 * 6 + 2
+ISQRT_WORD_OPS = 5 + 5 * 4 + 2
 
 _WORD_ONE = {Op.ADD, Op.SUB, Op.NEG, Op.ABS, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.LIMIT, Op.SEL,
              Op.CMP, Op.LOOKUP, Op.B2I, Op.STATE, Op.INPUT}
@@ -165,7 +166,7 @@ def program_cost(prog: Program, target: Target, period_ms: float | None = None) 
         owner = costs[st.block.name] if st.block is not None else top
         owner.instructions["word"] += 1
         owner.state_bytes += 1 if st.type.is_bool else 4
-    for name, n, _ in prog.outputs:
+    for _name, n, _ in prog.outputs:
         top.instructions["word"] += 1
         top.io_bytes += 1 if n.is_bool else 4
     for n in prog.inputs:

@@ -57,12 +57,25 @@ from firmware_model.fixed.ir import (
 )
 
 __all__ = ["ProgramBuilder", "Sig", "StateSig", "TableRef", "minimum", "maximum", "limit",
-           "select", "bound", "sqrt", "divide", "absolute", "to_int", "as_bool_int", "land", "lor", "lnot"]
+           "select", "bound", "sqrt", "divide", "absolute", "to_int", "as_bool_int", "land",
+           "lor", "lnot"]
 
 #: Constants keep up to this many fraction bits (they are re-quantised where they are used).
 MAX_CONST_FRAC = 60
 
 _REL = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "=", "ne": "<>"}
+
+
+def _attr_key(attrs) -> tuple:
+    out = []
+    for k in sorted(attrs or {}):
+        v = attrs[k]
+        if isinstance(v, (State, Table)):
+            v = ("obj", id(v))
+        elif isinstance(v, float):
+            v = repr(v)
+        out.append((k, v))
+    return tuple(out)
 
 
 def _rq(x: float, frac: int) -> int:
@@ -257,6 +270,7 @@ class ProgramBuilder:
         self._names: set[str] = set()
         self._const_cache: dict[tuple[int, int], Node] = {}
         self._enable: Sig | None = None
+        self._cse: dict[tuple, Node] = {}
 
     # -- structure ---------------------------------------------------------------------
     @contextlib.contextmanager
@@ -295,10 +309,22 @@ class ProgramBuilder:
             lo, hi = interval if interval is not None else (qtype.lo, qtype.hi)
             if lo < -DINT_MAX or hi > DINT_MAX:
                 raise RangeError(f"{op.value}: intermediate [{lo}, {hi}] exceeds 32 bits")
+        blk = self._block if block else None
+        key = None
+        if op not in (Op.INPUT, Op.STATE, Op.CONST):
+            # common subexpressions: the same operation on the same operands in the same block
+            # is the same value (integer semantics are deterministic); reuse the node
+            key = (op, tuple(a.id for a in args), qtype.text(), _attr_key(attrs), bool(site),
+                   id(blk))
+            hit = self._cse.get(key)
+            if hit is not None:
+                return hit
         n = Node(id=len(self.prog.nodes), op=op, args=tuple(args), type=qtype,
-                 block=self._block if block else None, attrs=dict(attrs or {}),
+                 block=blk, attrs=dict(attrs or {}),
                  interval=interval if interval is not None else (qtype.lo, qtype.hi),
                  err=float(err))
+        if key is not None:
+            self._cse[key] = n
         if site:
             n.site = len(self.prog.sites)
             self.prog.sites.append(n)
@@ -509,7 +535,13 @@ class ProgramBuilder:
             else:
                 bits_a = max(na.type.mag.bit_length(), 1)
                 bits_b = max(nb.type.mag.bit_length(), 1)
-                sa = max(0, min(S, round((S + bits_a - bits_b) / 2)))
+                free = 0
+                if b_const and nb.type.lo:
+                    # a constant's trailing zero bits are dropped without loss first
+                    raw = abs(nb.type.lo)
+                    free = min(S, (raw & -raw).bit_length() - 1)
+                rest = S - free
+                sa = max(0, min(rest, round((rest + bits_a - (bits_b - free)) / 2)))
                 sb = S - sa
                 post = 0
                 nb2 = nb
@@ -701,12 +733,36 @@ class ProgramBuilder:
 
     # -- finish ---------------------------------------------------------------------------
     def finish(self) -> Program:
-        for st in self.prog.states:
+        """Check the program and remove what no output and no state update needs (dead
+        nodes and unused tables); node ids and saturation-site numbers are renumbered in
+        dataflow order."""
+        prog = self.prog
+        for st in prog.states:
             if st.next is None:
                 raise FixedPointError(f"state {st.name!r} has no next value")
-        if not self.prog.outputs:
+        if not prog.outputs:
             raise FixedPointError("a program needs outputs")
-        return self.prog
+        live: set[int] = set()
+        stack = [n for _, n, _ in prog.outputs] + [st.next for st in prog.states]
+        stack += [st.read for st in prog.states] + list(prog.inputs)
+        while stack:
+            n = stack.pop()
+            if n.id in live:
+                continue
+            live.add(n.id)
+            stack.extend(n.args)
+        keep = [n for n in prog.nodes if n.id in live]
+        for k, n in enumerate(keep):
+            n.id = k
+        prog.nodes = keep
+        for b in prog.blocks:
+            b.nodes = [n for n in b.nodes if n.id < len(keep) and keep[n.id] is n]
+        prog.sites = [n for n in keep if n.site is not None]
+        for k, n in enumerate(prog.sites):
+            n.site = k
+        used = {id(n.attrs["table"]) for n in keep if n.op is Op.LOOKUP}
+        prog.tables = [t for t in prog.tables if id(t) in used]
+        return prog
 
 
 # -- functions ------------------------------------------------------------------------------

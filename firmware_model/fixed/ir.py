@@ -61,7 +61,8 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "DINT_MAX", "MAX_SHIFT", "QType", "BOOL", "Op", "Node", "State", "Table", "Block", "Program",
-    "trunc_div", "scale", "frac_for", "FixedPointError", "RangeError", "TableFormatError",
+    "trunc_div", "scale", "frac_for", "isqrt_plc", "ISQRT_NEWTON_STEPS",
+    "FixedPointError", "RangeError", "TableFormatError",
 ]
 
 DINT_MAX = 2**31 - 1
@@ -109,6 +110,33 @@ def frac_for(magnitude: float, cap: int = MAX_FRAC) -> int:
     while f < cap and math.ceil(magnitude * 2.0 ** (f + 1)) <= DINT_MAX:
         f += 1
     return max(MIN_FRAC, min(cap, f))
+
+
+#: Thresholds of the initial guess of ``isqrt_plc``: y0 = 2**j for the least j with n < 4**j.
+ISQRT_NEWTON_STEPS = 5
+
+
+def isqrt_plc(n: int) -> int:
+    """floor(sqrt(n)) for 0 <= n <= DINT_MAX, the way the generated ST computes it.
+
+    Initial guess y0 = 2**j with j the least integer such that n < 4**j (a short IF cascade
+    over the thresholds 4, 16, ..., 4**15 in ST), so sqrt(n) < y0 <= 2 sqrt(n); then
+    ``ISQRT_NEWTON_STEPS`` integer Newton steps y := MIN(y, (y + n / y) / 2), with truncating
+    divisions. The steps never go below floor(sqrt(n)) (the integer AM-GM inequality), the
+    MIN makes them monotone, and from a relative error <= 1 five steps reach a relative error
+    below 5e-8 (e -> e^2 / (2 (1 + e))), which for n < 2**31 leaves at most the n = k^2 - 1
+    overshoot that the fifth step removes. ``tests/test_fixed_ir.py`` checks it against
+    ``math.isqrt`` at every k^2 - 1, k^2 and k^2 + 1 of the DINT range. n = 0 gives 0.
+    """
+    if n <= 0:
+        return 0
+    j = 0
+    while n >= 1 << (2 * j):
+        j += 1
+    y = 1 << j
+    for _ in range(ISQRT_NEWTON_STEPS):
+        y = min(y, (y + n // y) // 2)
+    return y
 
 
 @dataclass(frozen=True)
@@ -219,8 +247,9 @@ class Op(enum.Enum):
 
     SQRT = "sqrt"
     """Square root, truncated: ``isqrt(scale(a, attrs['pre']))`` with ``pre = 2 q - qa``; the
-    operand's range is >= 0 (proven). The integer square root is the digit-by-digit method,
-    16 fixed iterations, exact (it equals floor(sqrt(n)) for every n in [0, DINT_MAX])."""
+    operand's range is >= 0 (proven). The integer square root is exact: floor(sqrt(n)) for
+    every n in [0, DINT_MAX]; the PLC computes it with ``isqrt_plc`` (a guess from a short
+    compare cascade and five Newton steps, no data-dependent loop)."""
 
     ABS = "abs"
     """|a| (never overflows: the DINT range is symmetric)."""

@@ -4,7 +4,8 @@ MODEL.md §2-3): friction regularised with eps, side-slip force and torque, no t
 Fixed point: the friction terms g v = F0 v / (|v| + eps) are formed as F0 times the ratio
 v / (|v| + eps) in [-1, 1] (exact rewriting), so no 1 / eps = 100 range reaches the products;
 the side-slip ratio v_y / v_x is taken for |v_x| >= eps only (as the reference does), declared
-in +-2 (a side-slip angle of 63 degrees: a saturation site that E1-E4 never reach).
+in +-10 (a saturation site; the observer's v_y estimate during the E4 start-up transient
+reaches ratios near 2, so +-2 was too narrow).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from firmware_model.fixed.dsl import ProgramBuilder, Sig, bound, divide, maximum
 
 __all__ = ["nominal_rhs", "nominal_rhs_actuated", "friction"]
 
-RATIO_MAX = 2.0
+RATIO_MAX = 10.0
 
 
 def friction(p: ProgramBuilder, veh, vx: Sig, vy: Sig, w: Sig):

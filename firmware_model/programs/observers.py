@@ -37,7 +37,7 @@ SRC = "firmware_model/reference/observers.py"
 #: v_x, v_y [m/s], omega [rad/s]; the disturbance rows [m/s^2, rad/s^2]; f_w [rad/s];
 #: f_p X, Y [m], theta [rad]; the body-frame output error.
 RANGES = {
-    "x": (1000.0, 1000.0, PI, 5.0, 2.0, 5.0),
+    "x": (1000.0, 1000.0, PI, 5.0, 5.0, 5.0),
     "d": (30.0, 30.0, 30.0),
     "f_w": 50.0,
     "f_p": (100.0, 100.0, 2.5),
