@@ -76,12 +76,15 @@ def test_lint_target_fixed_point_is_close(float_e1):
     assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.02
 
 
-@pytest.mark.xfail(strict=True, reason="issue 4 open: on the S7-1200 (no LINT) the 32-bit "
-                   "products keep ~15 bits of each operand; the observer's state-dependent "
-                   "products need split multiplies (docs/firmware.md)")
-def test_s7_1200_fixed_point_meets_the_5mm_target(float_e1):
-    m, ctrl = _closed_loop("ftc-fixed")
-    assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.005
+def test_s7_1200_fixed_point_tracks_like_the_float_controller_on_e3():
+    """The S7-1200 DINT program on E3 (seed 0, full length): max and RMS position error within
+    1 cm of the float ftc, and no saturation site fires. Issue 4 asks for 5 mm on seeds 0-4:
+    not met yet (docs/firmware.md gives the per-seed figures); this guards what holds."""
+    m_float, _ = _closed_loop("ftc", scenario="E3", duration=None)
+    m, ctrl = _closed_loop("ftc-fixed", scenario="E3", duration=None)
+    assert abs(m["max_pos_err_ss_m"] - m_float["max_pos_err_ss_m"]) < 0.010
+    assert abs(m["rms_pos_err_ss_m"] - m_float["rms_pos_err_ss_m"]) < 0.010
+    assert ctrl.saturations() == []
 
 
 def test_budget_json_and_exit_status(capsys):

@@ -271,6 +271,10 @@ class ProgramBuilder:
         self._const_cache: dict[tuple[int, int], Node] = {}
         self._enable: Sig | None = None
         self._cse: dict[tuple, Node] = {}
+        #: Form products of two signals with a split multiply (``_split_mul``) on 32-bit
+        #: targets.
+        self.split_products = False
+        self._splitting = False
 
     # -- structure ---------------------------------------------------------------------
     @contextlib.contextmanager
@@ -521,6 +525,41 @@ class ProgramBuilder:
         # put a constant second
         if a.node.op is Op.CONST and b.node.op is not Op.CONST:
             a, b = b, a
+        if (self.split_products and not self._splitting and a.node.op is not Op.CONST
+                and b.node.op is not Op.CONST and a.node is not b.node
+                and not getattr(self.target, "allow_lint", False)):
+            return self._split_mul(a, b)
+        return self._plain_mul(a, b)
+
+    def _split_mul(self, a: Sig, b: Sig) -> Sig:
+        """a * b as a_hi * b + a_lo * b (a split multiply in 32-bit operations): a_hi is a
+        truncated to 8 significant bits of its range and a_lo = a - a_hi the small rest, so
+        each partial product keeps about 23 bits of b (a plain 32-bit product keeps ~15 of
+        each operand). Used for products of two signals when ``split_products`` is set; a
+        product whose plain pre-shifts lose little is formed plainly."""
+        na, nb = a.node, b.node
+        if na.type.mag.bit_length() < nb.type.mag.bit_length():
+            a, b, na, nb = b, a, nb, na
+        bits_a = na.type.mag.bit_length()
+        S = na.type.frac + nb.type.frac - self._fit(
+            na.type.mag * 2.0**-na.type.frac * nb.type.mag * 2.0**-nb.type.frac,
+            na.type.frac + nb.type.frac)
+        if S <= 8 or bits_a <= 12:
+            return self._plain_mul(a, b)
+        k = na.type.frac - (bits_a - 8)          # a_hi: multiples of 2**-k, 8 bits
+        self._splitting = True
+        try:
+            lo, hi = a.real_range
+            a_hi = self._cast(a, lo, hi, k, declared=False)
+            step = 2.0**-k
+            # |a - trunc(a)| < step with the sign of a: the limit never acts, it only tells
+            # the analysis what it cannot see
+            a_lo = limit(-step if lo < 0 else 0.0, a - a_hi, step if hi > 0 else 0.0)
+            return a_hi * b + a_lo * b
+        finally:
+            self._splitting = False
+
+    def _plain_mul(self, a: Sig, b: Sig) -> Sig:
         na, nb = a.node, b.node
         qa, qb = na.type.frac, nb.type.frac
         ma, mb = na.type.mag * 2.0**-qa, nb.type.mag * 2.0**-qb

@@ -30,7 +30,12 @@ from firmware_model.programs.tracking import kinematic_block, reference_block, s
 from firmware_model.reference.efficiency import EfficiencyGains
 from firmware_model.reference.observers import ObserverGains
 
-__all__ = ["build"]
+__all__ = ["build", "SPLIT_PRODUCTS"]
+
+#: Products of two signals with the split multiply on the S7-1200. Off: measured on E2 seeds
+#: 0-2 it moved the max error by -4, -0.5 and +12 mm against the plain products' +5, +3
+#: and +19 mm, made the RMS no better, and costs 54 % more scan time (docs/firmware.md).
+SPLIT_PRODUCTS = False
 
 
 def build(params, gains, target=S7_1200, gainset=None):
@@ -51,6 +56,7 @@ def build(params, gains, target=S7_1200, gainset=None):
     p = ProgramBuilder("ftc", target, doc="global fixed-time fault-tolerant controller "
                        "(Yan et al., Actuators 2025) with the decisions of docs/ftc.md")
     p.prog.gains_hash = gainset.gains_hash
+    p.split_products = SPLIT_PRODUCTS
     io = declare_inputs(p)
     Rx, Rd, Rw, Rp = RANGES["x"], RANGES["d"], RANGES["f_w"], RANGES["f_p"]
     xs = [p.state(f"x_hat_{i}", -Rx[i], Rx[i], program_level=True, doc="state estimate")
