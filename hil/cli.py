@@ -21,6 +21,7 @@ from firmware_model.controllers import (
 )
 from firmware_model.gains import GainFileError
 from firmware_model.params import DEFAULT
+from hil import cli_codegen
 from hil.faults import FaultSchedule, FaultScheduleError
 from hil.metrics import estimate_summary
 from hil.scenarios import SCENARIOS, ScenarioError, resolve_scenario
@@ -283,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--period-ms", type=float, default=None, help="scan period (default 10)")
     b.add_argument("--json", action="store_true")
     b.set_defaults(func=cmd_budget)
+
+    cli_codegen.add_parser(sub)
+    from hil import cli_hil
+
+    cli_hil.add_parser(sub)
     return p
 
 

@@ -1,0 +1,1150 @@
+"""A small IEC 61131-3 interpreter over blark's parse tree, for verifying the generated ST.
+
+blark (a third-party IEC 61131-3 grammar, lark Earley parser) parses the code; this module
+executes the parse tree with IEC semantics, so that a test can run the generated ST next to
+the Python executor and compare every output bit for bit:
+
+* DINT/INT/LINT arithmetic in range only: a result outside the type's range raises
+  :class:`StOverflowError` (the generated code is proven never to overflow; a raise is a
+  bug), ``/`` truncates toward zero, a zero divisor raises; ``LINT_TO_DINT`` of a value
+  outside DINT raises rather than wrapping;
+* REAL arithmetic in IEEE single precision (every result rounded to float32);
+* ``ABS``, ``MIN``, ``MAX``, ``LIMIT``, ``SEL``, ``SQRT``, ``TRUNC`` and the ``*_TO_*``
+  conversions used by the emitter; formal (``IN1 := x``) or positional arguments;
+* IF/ELSIF/ELSE, FOR (with constant bounds: anything else is refused, as the strict
+  dialect promises), assignments, FUNCTIONs, FUNCTION_BLOCK instances with persistent VARs,
+  VAR_IN_OUT by reference, VAR_TEMP re-initialised at every call, VAR CONSTANT;
+* strict typing: operands of one operation must have the same type (an untyped literal
+  takes its partner's), no implicit conversions, every name declared; violations raise
+  :class:`StTypeError` when the program is loaded.
+
+Execution does not walk the tree per scan: the tree is compiled once to Python source
+(``StProgram.python_source``) and ``exec``'d, like the firmware executor; set
+``TMV_FTC_DUMP_ST_INTERPRETER=<dir>`` to write that source for readable tracebacks.
+
+Parsing cost. blark's Earley parser needs tens of milliseconds per statement, which for the
+ftc controller (about 10,000 lines) would be minutes. The front end therefore parses each POU
+*skeleton* (header and section headers) with blark, and every declaration and statement by
+its *shape*: identifiers and numbers replaced by placeholders, parsed once by blark (start
+rule ``statement_list``, or a one-declaration POU), and the placeholders substituted back
+into the parse tree. The grammar is context free, so this is the tree blark builds for the
+whole text; ``tests/test_codegen_interpreter.py`` checks that on the all-ops program. Long
+array initialisers (``:= [1, 2, ...]``, the gain tables and test-bench vectors; blark's
+array-initialiser rule is ambiguous and its parse time grows steeply with the length) are
+read by a literal reader here and attached to their declarations. Parsed shapes are cached
+in memory and, unless ``TMV_FTC_BLARK_CACHE=off``, on disk (``TMV_FTC_BLARK_CACHE`` or the
+temp directory), keyed by the shape text and the blark version.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import math
+import os
+import pickle
+import re
+import struct
+import tempfile
+from pathlib import Path
+
+__all__ = ["StProgram", "StError", "StParseError", "StTypeError", "StRuntimeError",
+           "StOverflowError", "split_configuration", "load"]
+
+
+class StError(Exception):
+    """Base of the interpreter's errors."""
+
+
+class StParseError(StError, SyntaxError):
+    pass
+
+
+class StTypeError(StError, TypeError):
+    pass
+
+
+class StRuntimeError(StError, ArithmeticError):
+    pass
+
+
+class StOverflowError(StRuntimeError, OverflowError):
+    pass
+
+
+# ------------------------------------------------------------------------------ front end
+_COMMENT = re.compile(r"\(\*.*?\*\)", re.S)
+_POU_RE = re.compile(r"\b(FUNCTION_BLOCK|FUNCTION|PROGRAM)\b(.*?)\bEND_\1\b", re.S | re.I)
+_CONFIG_RE = re.compile(r"\bCONFIGURATION\b.*?\bEND_CONFIGURATION\b", re.S | re.I)
+_SECTION_RE = re.compile(
+    r"\b(VAR_INPUT|VAR_OUTPUT|VAR_IN_OUT|VAR_TEMP|VAR_EXTERNAL|VAR_GLOBAL|VAR)\b"
+    r"((?:\s+(?:CONSTANT|RETAIN|NON_RETAIN|PERSISTENT))?)(.*?)\bEND_VAR\b", re.S | re.I)
+_ARRAY_INIT = re.compile(r":=\s*\[([^\[\]]*)\]", re.S)
+_NEST = re.compile(r"\b(IF|FOR|WHILE|REPEAT|CASE|END_IF|END_FOR|END_WHILE|END_REPEAT|"
+                   r"END_CASE)\b|;", re.I)
+_TOKEN = re.compile(r"[A-Za-z_]\w*|\d+\.\d+(?:[eE][+-]?\d+)?|\d+")
+#: Words kept as they are in a shape (keywords and names of standard functions/types).
+_KEEP = {
+    "IF", "THEN", "ELSIF", "ELSE", "END_IF", "FOR", "TO", "BY", "DO", "END_FOR", "WHILE",
+    "END_WHILE", "REPEAT", "UNTIL", "END_REPEAT", "CASE", "OF", "END_CASE", "AND", "OR",
+    "XOR", "NOT", "MOD", "TRUE", "FALSE", "RETURN", "EXIT", "ARRAY", "BOOL", "SINT", "INT",
+    "DINT", "LINT", "USINT", "UINT", "UDINT", "ULINT", "REAL", "LREAL", "BYTE", "WORD",
+    "DWORD", "LWORD", "TIME", "STRING", "ABS", "MIN", "MAX", "LIMIT", "SEL", "SQRT", "TRUNC",
+    "AT", "CONSTANT", "RETAIN", "STRUCT", "END_STRUCT", "REF_TO", "POINTER", "E",
+}
+
+
+def strip_comments(text: str) -> str:
+    """Comments replaced by blanks (line breaks kept)."""
+    return _COMMENT.sub(lambda m: re.sub(r"[^\n]", " ", m.group(0)), text)
+
+
+def split_configuration(text: str) -> tuple[str, str]:
+    """(the POUs, the CONFIGURATION block): blark parses POUs but not a configuration."""
+    m = _CONFIG_RE.search(strip_comments(text))
+    if m is None:
+        return text, ""
+    return text[:m.start()] + text[m.end():], text[m.start():m.end()]
+
+
+def _literal(s: str):
+    s = s.strip()
+    up = s.upper()
+    if up == "TRUE":
+        return True
+    if up == "FALSE":
+        return False
+    neg = s.startswith("-")
+    body = s[1:].strip() if neg or s.startswith("+") else s
+    if "#" in body:
+        tname, _, body = body.partition("#")
+        if tname.upper() not in ("DINT", "INT", "LINT", "SINT", "REAL", "LREAL", "BOOL"):
+            base = int(tname)
+            v = int(body.replace("_", ""), base)
+            return -v if neg else v
+    body = body.replace("_", "")
+    if re.fullmatch(r"\d+", body):
+        v = int(body)
+    elif re.fullmatch(r"\d+\.\d+(?:[eE][+-]?\d+)?", body):
+        v = float(body)
+    else:
+        raise StParseError(f"not a literal in an array initialiser: {s!r}")
+    return -v if neg else v
+
+
+def _array_literals(text: str) -> list:
+    out = []
+    for item in text.split(","):
+        item = item.strip()
+        m = re.fullmatch(r"(\d+)\s*\((.*)\)", item, re.S)
+        if m:
+            out += [_literal(m.group(2))] * int(m.group(1))
+        elif item:
+            out.append(_literal(item))
+    return out
+
+
+class _ShapeParser:
+    """blark parses of declaration/statement shapes, memoised (memory and disk)."""
+
+    def __init__(self):
+        import blark
+        from blark.parse import get_parser
+
+        self.parser = get_parser()
+        self.memo: dict[str, object] = {}
+        self.version = getattr(blark, "__version__", "?")
+        cache = os.environ.get("TMV_FTC_BLARK_CACHE", "")
+        if cache.lower() in ("off", "0", "no"):
+            self.dir = None
+        else:
+            self.dir = Path(cache) if cache else Path(tempfile.gettempdir()) / \
+                "tmv-ftc-blark-cache"
+        self.parsed = 0
+
+    def _parse(self, text: str, start: str | None):
+        from blark.parse import parse_source_code
+
+        self.parsed += 1
+        r = parse_source_code(text, parser=self.parser, starting_rule=start)
+        if r.exception is not None:
+            raise StParseError(f"blark cannot parse:\n{text}\n{r.exception}")
+        return r.transform()
+
+    def get(self, text: str, start: str | None):
+        key = f"{start}\n{text}"
+        hit = self.memo.get(key)
+        if hit is not None:
+            return hit
+        path = None
+        if self.dir is not None:
+            h = hashlib.sha256(f"{self.version}\n{key}".encode()).hexdigest()
+            path = self.dir / h[:2] / f"{h}.pickle"
+            if path.exists():
+                try:
+                    hit = pickle.loads(path.read_bytes())
+                except Exception:  # noqa: BLE001 - a broken cache entry is parsed again
+                    hit = None
+        if hit is None:
+            hit = self._parse(text, start)
+            if path is not None:
+                try:
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+                    tmp.write_bytes(pickle.dumps(hit))
+                    tmp.replace(path)
+                except Exception:  # noqa: BLE001 - the cache is optional
+                    pass
+        self.memo[key] = hit
+        return hit
+
+
+_SHAPES: _ShapeParser | None = None
+
+
+def _shapes() -> _ShapeParser:
+    global _SHAPES
+    if _SHAPES is None:
+        _SHAPES = _ShapeParser()
+    return _SHAPES
+
+
+def _canonical(text: str) -> tuple[str, dict[str, str]]:
+    """The shape of a fragment: identifiers and numbers replaced by numbered placeholders."""
+    mapping: dict[str, str] = {}
+    counter = [0]
+
+    def sub(m):
+        tok = m.group(0)
+        if tok[0].isalpha() or tok[0] == "_":
+            if tok.upper() in _KEEP or "_TO_" in tok.upper():
+                return tok
+            ph = f"zq{counter[0]}"
+        elif "." in tok:
+            ph = f"7.{counter[0] + 1}" + ("E+01" if "e" in tok.lower() else "")
+        else:
+            ph = f"{9000001 + counter[0]}"
+        counter[0] += 1
+        mapping[ph] = tok
+        return ph
+
+    canon = _TOKEN.sub(sub, " ".join(text.split()))
+    return canon, mapping
+
+
+def _substitute(obj, mapping: dict[str, str]):
+    """Deep copy of a parse-tree fragment with the placeholder tokens replaced."""
+    import lark
+
+    if isinstance(obj, lark.Token):
+        orig = mapping.get(str(obj))
+        return lark.Token(obj.type, orig) if orig is not None else obj
+    if isinstance(obj, list):
+        return [_substitute(x, mapping) for x in obj]
+    if isinstance(obj, tuple):
+        return tuple(_substitute(x, mapping) for x in obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        new = copy.copy(obj)
+        for f in dataclasses.fields(obj):
+            if f.name == "meta":
+                continue
+            v = getattr(obj, f.name)
+            if isinstance(v, (list, tuple, lark.Token)) or dataclasses.is_dataclass(v):
+                setattr(new, f.name, _substitute(v, mapping))
+        return new
+    return obj
+
+
+def _split_statements(body: str) -> list[str]:
+    out, depth, start = [], 0, 0
+    for m in _NEST.finditer(body):
+        tok = m.group(0).upper()
+        if tok == ";":
+            if depth == 0:
+                out.append(body[start:m.end()].strip())
+                start = m.end()
+        elif tok.startswith("END_"):
+            depth -= 1
+        else:
+            depth += 1
+    rest = body[start:].strip()
+    if rest:
+        out.append(rest)
+    return [s for s in out if s and s != ";"]
+
+
+def _parse_statement(text: str):
+    from blark import transform as tf
+
+    canon, mapping = _canonical(text)
+    tree = _shapes().get(canon, "statement_list")
+    stl = tree.items[0] if isinstance(tree, tf.SourceCode) else tree
+    if not isinstance(stl, tf.StatementList) or len(stl.statements) != 1:
+        raise StParseError(f"expected one statement: {text!r}")
+    return _substitute(stl.statements[0], mapping)
+
+
+_SECTION_HEAD = {"VAR_INPUT": "VAR_INPUT", "VAR_OUTPUT": "VAR_OUTPUT",
+                 "VAR_IN_OUT": "VAR_IN_OUT", "VAR_TEMP": "VAR_TEMP", "VAR": "VAR"}
+
+
+def _parse_decl(head: str, text: str):
+    canon, mapping = _canonical(text)
+    src = f"FUNCTION_BLOCK zqfb\n{head}\n{canon}\nEND_VAR\nEND_FUNCTION_BLOCK\n"
+    tree = _shapes().get(src, None)
+    items = tree.items[0].declarations[0].items
+    if len(items) != 1:
+        raise StParseError(f"expected one declaration: {text!r}")
+    return _substitute(items[0], mapping)
+
+
+@dataclasses.dataclass
+class ParsedPou:
+    decl: object          # blark Function / FunctionBlock / Program
+    kind: str             # function, function_block, program
+    name: str
+    #: (POU name upper, variable name upper) -> literal list of an array initialiser
+    array_inits: dict
+
+
+def parse_pous(text: str) -> list[ParsedPou]:
+    """Every FUNCTION / FUNCTION_BLOCK / PROGRAM of ``text`` as blark parse trees."""
+    from blark.parse import parse_source_code
+
+    clean = strip_comments(text)
+    if "//" in clean:
+        raise StParseError("'//' comments are not strict IEC 61131-3 (2nd edition)")
+    pous = []
+    for m in _POU_RE.finditer(clean):
+        kind_kw = m.group(1).upper()
+        inner = m.group(2)
+        head_end = inner.find("\n")
+        head = inner[:head_end if head_end >= 0 else len(inner)]
+        hm = re.match(r"\s*(\w+)\s*(?::\s*(\w+))?\s*$", head)
+        if not hm:
+            raise StParseError(f"cannot read the POU header {kind_kw}{head!r}")
+        name = hm.group(1)
+        rest = inner[len(head):]
+        sections = []
+        pos = 0
+        arrays = {}
+        for sm in _SECTION_RE.finditer(rest):
+            if rest[pos:sm.start()].strip():
+                break  # the body starts
+            decls_text = sm.group(3)
+
+            def grab(am, _name=name, _text=decls_text, _arrays=arrays):
+                # the variable name is the identifier before ':' of this declaration
+                before = _text[:am.start()]
+                vm = re.search(r"(\w+)\s*:[^;:]*$", before)
+                if not vm:
+                    raise StParseError(f"array initialiser without a variable in {_name}")
+                _arrays[(_name.upper(), vm.group(1).upper())] = _array_literals(am.group(1))
+                return ""
+
+            decls_text = _ARRAY_INIT.sub(grab, decls_text)
+            sections.append((sm.group(1).upper(), sm.group(2).strip().upper(),
+                             [d.strip() + ";" for d in decls_text.split(";") if d.strip()]))
+            pos = sm.end()
+        body = rest[pos:]
+        skel = [f"{kind_kw} {head.strip()}"]
+        for kw, attr, _ in sections:
+            # one placeholder declaration keeps the block's kind unambiguous
+            skel += [f"{kw} {attr}".strip(), "zqdummy : BOOL;", "END_VAR"]
+        skel.append(f"END_{kind_kw}")
+        r = parse_source_code("\n".join(skel) + "\n", parser=_shapes().parser)
+        if r.exception is not None:
+            raise StParseError(f"blark cannot parse the header of {name}: {r.exception}")
+        decl = r.transform().items[0]
+        for blk, (kw, attr, items) in zip(decl.declarations, sections):
+            head_kw = f"{kw} {attr}".strip()
+            blk.items = [_parse_decl(head_kw, d) for d in items]
+        from blark import transform as tf
+
+        decl.body = tf.StatementList(statements=[_parse_statement(s)
+                                                 for s in _split_statements(body)])
+        kind = {"FUNCTION_BLOCK": "function_block", "FUNCTION": "function",
+                "PROGRAM": "program"}[kind_kw]
+        pous.append(ParsedPou(decl, kind, name, arrays))
+    tail = _POU_RE.sub("", clean).strip()
+    if tail:
+        raise StParseError(f"text outside any POU: {tail[:200]!r}")
+    return pous
+
+
+# ------------------------------------------------------------------------------ runtime
+_LIM = {"SINT": (-2**7, 2**7 - 1), "INT": (-2**15, 2**15 - 1), "DINT": (-2**31, 2**31 - 1),
+        "LINT": (-2**63, 2**63 - 1)}
+INT_TYPES = tuple(_LIM)
+ANYINT = "ANY_INT"
+_F32 = struct.Struct("f")
+
+
+def _f32(x: float) -> float:
+    try:
+        return _F32.unpack(_F32.pack(x))[0]
+    except OverflowError:
+        raise StOverflowError(f"REAL overflow: {x!r}") from None
+
+
+def _mk_check(tname):
+    lo, hi = _LIM[tname]
+
+    def check(x, _lo=lo, _hi=hi, _t=tname):
+        if _lo <= x <= _hi:
+            return x
+        raise StOverflowError(f"{_t} overflow: {x}")
+    return check
+
+
+def _idiv(a, b):
+    if b == 0:
+        raise StRuntimeError("integer division by zero")
+    q = abs(a) // abs(b)
+    return q if (a >= 0) == (b > 0) else -q
+
+
+def _fdiv(a, b):
+    if b == 0.0:
+        raise StRuntimeError("REAL division by zero")
+    return _f32(a / b)
+
+
+def _sqrt(x):
+    if x < 0:
+        raise StRuntimeError(f"SQRT of a negative value {x!r}")
+    return _f32(math.sqrt(x))
+
+
+def _ix(i, lo, hi):
+    if lo <= i <= hi:
+        return i - lo
+    raise StRuntimeError(f"array index {i} outside [{lo}, {hi}]")
+
+
+def _trunc(x):
+    v = int(x)
+    if not (-2**31 <= v <= 2**31 - 1):
+        raise StOverflowError(f"TRUNC overflow: {x!r}")
+    return v
+
+
+_RUNTIME = {"_D": _mk_check("DINT"), "_I": _mk_check("INT"), "_L": _mk_check("LINT"),
+            "_S": _mk_check("SINT"), "_F": _f32, "_IDIV": _idiv, "_FDIV": _fdiv,
+            "_SQRT": _sqrt, "_IX": _ix, "_TRUNC": _trunc}
+_CHECK = {"DINT": "_D", "INT": "_I", "LINT": "_L", "SINT": "_S"}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Arr:
+    lo: int
+    hi: int
+    base: str
+
+
+@dataclasses.dataclass(frozen=True)
+class _Fb:
+    name: str
+
+
+@dataclasses.dataclass
+class _VarInfo:
+    name: str
+    kind: str     # input, output, in_out, var, temp, constant, ret, fn_input, fn_local
+    type: object
+    init: object
+    py: str       # Python expression that reads/writes it
+
+
+def _tok(x) -> str:
+    return str(x)
+
+
+class _Compiler:
+    """Compiles the parsed POUs to one Python module."""
+
+    def __init__(self, pous: list[ParsedPou], require_constant_for_bounds: bool = True):
+        self.pous = {p.name.upper(): p for p in pous}
+        self.order = [p.name.upper() for p in pous]
+        self.const_for = require_constant_for_bounds
+        self.lines: list[str] = []
+        self.consts: dict[str, tuple] = {}
+        self.vars: dict[str, dict[str, _VarInfo]] = {}
+        self.seen: list[str] = []
+        for p in pous:
+            self.vars[p.name.upper()] = self._declare(p)
+
+    # -- declarations --------------------------------------------------------------------
+    def _type_of(self, spec, pou: str):
+        from blark import transform as tf
+
+        if isinstance(spec, tf.ArraySpecification):
+            if len(spec.subranges) != 1:
+                raise StTypeError(f"{pou}: only one-dimensional arrays are supported")
+            sr = spec.subranges[0]
+            lo, hi = self._const_int(sr.start), self._const_int(sr.stop)
+            base = self._type_of(spec.type, pou)
+            if not isinstance(base, str):
+                raise StTypeError(f"{pou}: arrays of {base} are not elementary")
+            return _Arr(lo, hi, base)
+        if isinstance(spec, tf.DataType):
+            return self._type_name(str(spec.type_name), pou)
+        if isinstance(spec, tf.SimpleSpecification):
+            return self._type_name(str(spec.type), pou)
+        if hasattr(spec, "type_name"):
+            return self._type_name(str(spec.type_name), pou)
+        if hasattr(spec, "type"):
+            return self._type_name(str(spec.type), pou)
+        raise StTypeError(f"{pou}: unsupported type specification {spec!r}")
+
+    def _type_name(self, name: str, pou: str):
+        up = name.upper()
+        if up in INT_TYPES or up in ("BOOL", "REAL"):
+            return up
+        if up in self.pous and self.pous[up].kind == "function_block":
+            return _Fb(up)
+        raise StTypeError(f"{pou}: unknown or unsupported type {name!r} (elementary BOOL, "
+                          f"SINT, INT, DINT, LINT, REAL, arrays of them, FB types)")
+
+    def _const_int(self, e) -> int:
+        from blark import transform as tf
+
+        if isinstance(e, tf.Integer):
+            return _literal(str(e.value))
+        if isinstance(e, tf.UnaryOperation) and str(e.op) == "-":
+            return -self._const_int(e.expr)
+        raise StTypeError(f"a constant integer was expected, got {e}")
+
+    def _const_value(self, e, t):
+        from blark import transform as tf
+
+        if isinstance(e, tf.Boolean):
+            v = str(e.value).upper() == "TRUE"
+        elif isinstance(e, tf.Integer):
+            v = _literal(str(e.value))
+        elif isinstance(e, tf.Real):
+            v = _literal(str(e.value))
+        elif isinstance(e, tf.UnaryOperation) and str(e.op) == "-":
+            v = -self._const_value(e.expr, t)
+        else:
+            raise StTypeError(f"unsupported initial value {e}")
+        return self._coerce_const(v, t)
+
+    def _coerce_const(self, v, t):
+        if t == "BOOL":
+            if not isinstance(v, bool):
+                raise StTypeError(f"BOOL initial value expected, got {v!r}")
+            return v
+        if t == "REAL":
+            if isinstance(v, bool) or not isinstance(v, float):
+                raise StTypeError(f"REAL literal expected, got {v!r}")
+            return _f32(v)
+        if t in _LIM:
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise StTypeError(f"{t} literal expected, got {v!r}")
+            lo, hi = _LIM[t]
+            if not lo <= v <= hi:
+                raise StTypeError(f"literal {v} outside {t}")
+            return v
+        raise StTypeError(f"no literal of type {t}")
+
+    def _declare(self, p: ParsedPou) -> dict[str, _VarInfo]:
+        from blark import transform as tf
+
+        pou = p.name.upper()
+        out: dict[str, _VarInfo] = {}
+        kinds = {tf.InputDeclarations: "input", tf.OutputDeclarations: "output",
+                 tf.InputOutputDeclarations: "in_out", tf.TemporaryVariableDeclarations: "temp",
+                 tf.VariableDeclarations: "var"}
+        fnvars = getattr(tf, "FunctionVariableDeclarations", None)
+        if p.kind == "function":
+            rt = self._type_of(p.decl.return_type, pou)
+            out[pou] = _VarInfo(pou, "ret", rt, None, f"r_{pou}")
+        for blk in p.decl.declarations:
+            kind = kinds.get(type(blk))
+            if fnvars is not None and isinstance(blk, fnvars):
+                kind = "var"
+            if kind is None:
+                raise StTypeError(f"{pou}: unsupported declaration block "
+                                  f"{type(blk).__name__}")
+            attrs = getattr(blk, "attrs", None)
+            if attrs is not None and "constant" in str(attrs).lower():
+                kind = "constant"
+            elif attrs:
+                raise StTypeError(f"{pou}: unsupported variable attributes {attrs}")
+            for item in blk.items:
+                init = item.init
+                spec = getattr(init, "spec", None)
+                t = self._type_of(spec, pou)
+                for dv in item.variables:
+                    vname = str(dv.variable.name).upper()
+                    if vname in out:
+                        raise StTypeError(f"{pou}: {vname} declared twice")
+                    value = getattr(init, "value", None)
+                    arr = p.array_inits.get((pou, vname))
+                    if isinstance(t, _Arr):
+                        n = t.hi - t.lo + 1
+                        if arr is not None:
+                            if len(arr) != n:
+                                raise StTypeError(f"{pou}.{vname}: {len(arr)} initial values "
+                                                  f"for {n} elements")
+                            vals = [self._coerce_const(v, t.base) for v in arr]
+                        elif value is not None:
+                            raise StTypeError(f"{pou}.{vname}: unsupported array initialiser")
+                        else:
+                            vals = [self._default(t.base)] * n
+                        iv = vals
+                    elif isinstance(t, _Fb):
+                        if value is not None:
+                            raise StTypeError(f"{pou}.{vname}: FB instance with an init")
+                        iv = None
+                    else:
+                        iv = self._const_value(value, t) if value is not None else \
+                            self._default(t)
+                    if p.kind == "function":
+                        if kind == "input":
+                            vk, py = "fn_input", f"a_{vname}"
+                        elif kind == "constant":
+                            vk, py = "constant", f"C_{pou}_{vname}"
+                        else:
+                            vk, py = "fn_local", f"l_{vname}"
+                    elif kind == "temp":
+                        vk, py = "temp", f"l_{vname}"
+                    elif kind == "constant":
+                        vk, py = "constant", f"C_{pou}_{vname}"
+                    else:
+                        vk, py = kind, f"self.v_{vname}"
+                    if vk == "constant":
+                        self.consts[py] = tuple(iv) if isinstance(iv, list) else iv
+                    out[vname] = _VarInfo(vname, vk, t, iv, py)
+        return out
+
+    @staticmethod
+    def _default(t):
+        return False if t == "BOOL" else (0.0 if t == "REAL" else 0)
+
+    # -- expressions ---------------------------------------------------------------------
+    def _lookup(self, name: str):
+        v = self.scope.get(name.upper())
+        if v is None:
+            raise StTypeError(f"{self.cur}: undeclared variable {name!r}")
+        return v
+
+    def expr(self, e):
+        """(python source, type, constant value or None)."""
+        from blark import transform as tf
+
+        if isinstance(e, tf.ParenthesizedExpression):
+            s, t, c = self.expr(e.expr)
+            return f"({s})", t, c
+        if isinstance(e, tf.Boolean):
+            v = str(e.value).upper() == "TRUE"
+            return repr(v), "BOOL", v
+        if isinstance(e, tf.Real):
+            tn = getattr(e, "type_name", None)
+            if tn is not None and str(tn).upper() != "REAL":
+                raise StTypeError(f"{self.cur}: unsupported literal {e}")
+            v = _f32(float(str(e.value).replace("_", "")))
+            return repr(v), "REAL", v
+        if isinstance(e, tf.Integer):
+            v = _literal(str(e.value)) if not hasattr(e, "base") or e.base == 10 else \
+                int(str(e.value).replace("_", ""), e.base)
+            tn = getattr(e, "type_name", None)
+            if tn is not None:
+                t = str(tn).upper()
+                if t == "REAL":
+                    return repr(_f32(float(v))), "REAL", _f32(float(v))
+                return repr(self._coerce_const(v, t)), t, v
+            return repr(v), ANYINT, v
+        if isinstance(e, tf.SimpleVariable):
+            v = self._lookup(str(e.name))
+            if v.kind == "ret" and self.cur != v.name:
+                raise StTypeError(f"{self.cur}: {v.name} is not a variable here")
+            return v.py, v.type, None
+        if isinstance(e, tf.MultiElementVariable):
+            return self._multi(e)
+        if isinstance(e, tf.UnaryOperation):
+            return self._unary(e)
+        if isinstance(e, tf.BinaryOperation):
+            return self._binary(e)
+        if isinstance(e, tf.FunctionCall):
+            return self._call_expr(e)
+        raise StTypeError(f"{self.cur}: unsupported expression {type(e).__name__}: {e}")
+
+    def _multi(self, e):
+        from blark import transform as tf
+
+        src, t, _ = self.expr(e.name)
+        for el in e.elements:
+            if isinstance(el, tf.SubscriptList):
+                if not isinstance(t, _Arr):
+                    raise StTypeError(f"{self.cur}: subscript of a non-array in {e}")
+                if len(el.subscripts) != 1:
+                    raise StTypeError(f"{self.cur}: one subscript expected in {e}")
+                i, it, c = self.expr(el.subscripts[0])
+                if it not in INT_TYPES and it != ANYINT:
+                    raise StTypeError(f"{self.cur}: array index of type {it} in {e}")
+                if c is not None:
+                    if not t.lo <= c <= t.hi:
+                        raise StTypeError(f"{self.cur}: constant index {c} outside "
+                                          f"[{t.lo}, {t.hi}] in {e}")
+                    src = f"{src}[{c - t.lo}]"
+                else:
+                    src = f"{src}[_IX({i}, {t.lo}, {t.hi})]"
+                t = t.base
+            elif isinstance(el, tf.FieldSelector):
+                if not isinstance(t, _Fb):
+                    raise StTypeError(f"{self.cur}: field of a non-FB value in {e}")
+                fname = str(el.field.name).upper()
+                info = self.vars[t.name].get(fname)
+                if info is None or info.kind not in ("input", "output", "in_out"):
+                    raise StTypeError(f"{self.cur}: {t.name} has no input/output {fname}")
+                src = f"{src}.v_{fname}"
+                t = info.type
+            else:
+                raise StTypeError(f"{self.cur}: unsupported variable element {el}")
+        return src, t, None
+
+    def _num(self, t) -> bool:
+        return t in INT_TYPES or t == "REAL" or t == ANYINT
+
+    def _unify(self, ta, tb, what):
+        if ta == tb:
+            return ta
+        if ta == ANYINT and tb in INT_TYPES:
+            return tb
+        if tb == ANYINT and ta in INT_TYPES:
+            return ta
+        raise StTypeError(f"{self.cur}: operands of {what} have types {ta} and {tb} "
+                          f"(no implicit conversion in strict IEC)")
+
+    def _wrap(self, src, t):
+        if t == "REAL":
+            return f"_F({src})"
+        return f"{_CHECK[t]}({src})"
+
+    def _unary(self, e):
+        op = str(e.op).upper()
+        s, t, c = self.expr(e.expr)
+        if op == "NOT":
+            if t != "BOOL":
+                raise StTypeError(f"{self.cur}: NOT of a {t} (bit strings are not used)")
+            return f"(not {s})", "BOOL", (None if c is None else not c)
+        if op in ("-", "+"):
+            if not self._num(t):
+                raise StTypeError(f"{self.cur}: unary {op} of a {t}")
+            if c is not None:
+                v = -c if op == "-" else c
+                return (repr(v) if t == ANYINT else repr(v)), t, v
+            if op == "+":
+                return s, t, None
+            return (f"(-{s})" if t == "REAL" else self._wrap(f"-{s}", t)), t, None
+        raise StTypeError(f"{self.cur}: unsupported unary operator {op}")
+
+    _CMP = {"<": "<", "<=": "<=", ">": ">", ">=": ">=", "=": "==", "<>": "!="}
+
+    def _binary(self, e):
+        op = str(e.op).upper()
+        ls, lt, lc = self.expr(e.left)
+        rs, rt, rc = self.expr(e.right)
+        if op in ("AND", "&", "OR", "XOR", "AND_THEN", "OR_ELSE"):
+            if lt != "BOOL" or rt != "BOOL":
+                raise StTypeError(f"{self.cur}: {op} of {lt} and {rt} (BOOL only)")
+            py = {"AND": "and", "&": "and", "OR": "or", "XOR": "!=", "AND_THEN": "and",
+                  "OR_ELSE": "or"}[op]
+            return f"({ls} {py} {rs})", "BOOL", None
+        if op in self._CMP:
+            if lt == "BOOL" and rt == "BOOL" and op in ("=", "<>"):
+                return f"({ls} {self._CMP[op]} {rs})", "BOOL", None
+            if not (self._num(lt) and self._num(rt)):
+                raise StTypeError(f"{self.cur}: comparison of {lt} and {rt}")
+            self._unify(lt, rt, op)
+            return f"({ls} {self._CMP[op]} {rs})", "BOOL", None
+        if op in ("+", "-", "*", "/"):
+            if not (self._num(lt) and self._num(rt)):
+                raise StTypeError(f"{self.cur}: {op} of {lt} and {rt}")
+            t = self._unify(lt, rt, op)
+            if t == ANYINT:  # constant folding of untyped literals
+                v = {"+": lc + rc, "-": lc - rc, "*": lc * rc,
+                     "/": _idiv(lc, rc) if op == "/" else 0}[op]
+                return repr(v), ANYINT, v
+            if op == "/":
+                if t == "REAL":
+                    return f"_FDIV({ls}, {rs})", t, None
+                return f"{_CHECK[t]}(_IDIV({ls}, {rs}))", t, None
+            return self._wrap(f"{ls} {op} {rs}", t), t, None
+        raise StTypeError(f"{self.cur}: unsupported operator {op}")
+
+    _FORMALS = {"ABS": ("IN",), "SQRT": ("IN",), "TRUNC": ("IN",), "MIN": ("IN1", "IN2"),
+                "MAX": ("IN1", "IN2"), "LIMIT": ("MN", "IN", "MX"), "SEL": ("G", "IN0", "IN1")}
+    _CONV = re.compile(r"^(BOOL|SINT|INT|DINT|LINT|REAL)_TO_(BOOL|SINT|INT|DINT|LINT|REAL)$")
+
+    def _args(self, fname, params, formals):
+        from blark import transform as tf
+
+        pos, named = [], {}
+        for prm in params:
+            if not isinstance(prm, tf.InputParameterAssignment):
+                raise StTypeError(f"{self.cur}: output parameters of {fname} are not used")
+            if prm.name is None:
+                if named:
+                    raise StTypeError(f"{self.cur}: positional after formal in {fname}")
+                pos.append(prm.value)
+            else:
+                named[str(prm.name.name).upper()] = prm.value
+        if pos and named:
+            raise StTypeError(f"{self.cur}: mixed positional and formal arguments of {fname}")
+        if named:
+            unknown = set(named) - set(formals)
+            if unknown:
+                raise StTypeError(f"{self.cur}: {fname} has no input {sorted(unknown)}")
+            return [named.get(f) for f in formals]
+        if len(pos) > len(formals):
+            raise StTypeError(f"{self.cur}: {fname} takes {len(formals)} inputs, "
+                              f"{len(pos)} given")
+        return pos + [None] * (len(formals) - len(pos))
+
+    def _call_expr(self, e):
+        fname = str(e.name.name).upper()
+        if fname in self.pous:
+            p = self.pous[fname]
+            if p.kind != "function":
+                raise StTypeError(f"{self.cur}: {fname} is not a FUNCTION")
+            if fname not in self.seen:
+                raise StTypeError(f"{self.cur}: {fname} is used before it is declared")
+            inputs = [v for v in self.vars[fname].values() if v.kind == "fn_input"]
+            vals = self._args(fname, e.parameters, [v.name for v in inputs])
+            args = []
+            for v, a in zip(inputs, vals):
+                if a is None:
+                    args.append(repr(v.init))
+                    continue
+                s, t, c = self.expr(a)
+                self._assignable(v.type, t, c, f"input {v.name} of {fname}")
+                args.append(s)
+            return f"fn_{fname}({', '.join(args)})", self.vars[fname][fname].type, None
+        m = self._CONV.match(fname)
+        if m:
+            (a,) = self._args(fname, e.parameters, ("IN",))
+            s, t, c = self.expr(a)
+            src_t, dst_t = m.group(1), m.group(2)
+            if t != src_t and not (t == ANYINT and src_t in INT_TYPES):
+                raise StTypeError(f"{self.cur}: {fname} of a {t}")
+            if dst_t == "REAL":
+                return f"_F(float({s}))", "REAL", None
+            if src_t == "REAL":
+                raise StTypeError(f"{self.cur}: {fname} (rounding mode differs between "
+                                  f"compilers; the emitter uses TRUNC)")
+            if src_t == "BOOL":
+                return f"(1 if {s} else 0)", dst_t, None
+            if dst_t == "BOOL":
+                return f"({s} != 0)", "BOOL", None
+            return f"{_CHECK[dst_t]}({s})", dst_t, None
+        if fname not in self._FORMALS:
+            raise StTypeError(f"{self.cur}: unknown function {fname}")
+        vals = self._args(fname, e.parameters, self._FORMALS[fname])
+        if any(v is None for v in vals):
+            raise StTypeError(f"{self.cur}: {fname} needs {len(vals)} inputs")
+        ev = [self.expr(v) for v in vals]
+        if fname == "ABS":
+            s, t, _ = ev[0]
+            if t == "REAL":
+                return f"abs({s})", t, None
+            if t not in INT_TYPES:
+                raise StTypeError(f"{self.cur}: ABS of a {t}")
+            return f"{_CHECK[t]}(abs({s}))", t, None
+        if fname == "SQRT":
+            s, t, _ = ev[0]
+            if t != "REAL":
+                raise StTypeError(f"{self.cur}: SQRT of a {t}")
+            return f"_SQRT({s})", "REAL", None
+        if fname == "TRUNC":
+            s, t, _ = ev[0]
+            if t != "REAL":
+                raise StTypeError(f"{self.cur}: TRUNC of a {t}")
+            return f"_TRUNC({s})", "DINT", None
+        if fname in ("MIN", "MAX"):
+            (a, ta, _), (b, tb, _) = ev
+            t = self._unify(ta, tb, fname)
+            return f"{fname.lower()}({a}, {b})", t, None
+        if fname == "LIMIT":
+            (lo, tl, _), (x, tx, _), (hi, th, _) = ev
+            t = self._unify(self._unify(tl, tx, "LIMIT"), th, "LIMIT")
+            return f"min(max({x}, {lo}), {hi})", t, None
+        if fname == "SEL":
+            (g, tg, _), (a, ta, _), (b, tb, _) = ev
+            if tg != "BOOL":
+                raise StTypeError(f"{self.cur}: SEL selector of type {tg}")
+            t = ta if ta == tb == "BOOL" else self._unify(ta, tb, "SEL")
+            return f"({b} if {g} else {a})", t, None
+        raise StTypeError(f"{self.cur}: unsupported function {fname}")  # pragma: no cover
+
+    def _assignable(self, target, t, c, what):
+        if target == t:
+            return
+        if t == ANYINT and target in _LIM:
+            lo, hi = _LIM[target]
+            if c is not None and not lo <= c <= hi:
+                raise StTypeError(f"{self.cur}: literal {c} does not fit {target} ({what})")
+            return
+        raise StTypeError(f"{self.cur}: {what}: cannot assign a {t} to a {target}")
+
+    # -- statements ----------------------------------------------------------------------
+    def emit(self, s: str) -> None:
+        self.lines.append("    " * self.level + s)
+
+    def target(self, v):
+        from blark import transform as tf
+
+        if isinstance(v, tf.SimpleVariable):
+            info = self._lookup(str(v.name))
+            if info.kind == "constant":
+                raise StTypeError(f"{self.cur}: assignment to the constant {info.name}")
+            if info.kind == "input":
+                raise StTypeError(f"{self.cur}: assignment to the input {info.name}")
+            if info.kind == "ret" and info.name != self.cur:
+                raise StTypeError(f"{self.cur}: assignment to {info.name}")
+            if isinstance(info.type, (_Arr, _Fb)):
+                raise StTypeError(f"{self.cur}: assignment of a whole {info.type}")
+            return info.py, info.type
+        if isinstance(v, tf.MultiElementVariable):
+            base = self._lookup(str(v.name.name))
+            if base.kind == "constant":
+                raise StTypeError(f"{self.cur}: assignment into the constant {base.name}")
+            if isinstance(base.type, _Fb):
+                raise StTypeError(f"{self.cur}: assignment to a member of {base.name}")
+            s, t, _ = self._multi(v)
+            return s, t
+        raise StTypeError(f"{self.cur}: unsupported assignment target {v}")
+
+    def stmts(self, stl) -> None:
+        items = [] if stl is None else stl.statements
+        if not items:
+            self.emit("pass")
+        for s in items:
+            self.stmt(s)
+
+    def stmt(self, s) -> None:
+        from blark import transform as tf
+
+        if isinstance(s, tf.AssignmentStatement):
+            if len(s.variables) != 1:
+                raise StTypeError(f"{self.cur}: chained assignment {s}")
+            tgt, tt = self.target(s.variables[0])
+            src, t, c = self.expr(s.expression)
+            self._assignable(tt, t, c, f"assignment {s}")
+            self.emit(f"{tgt} = {src}")
+        elif isinstance(s, tf.IfStatement):
+            cond, t, _ = self.expr(s.if_expression)
+            if t != "BOOL":
+                raise StTypeError(f"{self.cur}: IF condition of type {t}")
+            self.emit(f"if {cond}:")
+            self.level += 1
+            self.stmts(s.statements)
+            self.level -= 1
+            for ei in s.else_ifs:
+                cond, t, _ = self.expr(ei.if_expression)
+                if t != "BOOL":
+                    raise StTypeError(f"{self.cur}: ELSIF condition of type {t}")
+                self.emit(f"elif {cond}:")
+                self.level += 1
+                self.stmts(ei.statements)
+                self.level -= 1
+            if s.else_clause is not None:
+                self.emit("else:")
+                self.level += 1
+                self.stmts(s.else_clause.statements)
+                self.level -= 1
+        elif isinstance(s, tf.ForStatement):
+            var, vt = self.target(s.control)
+            if vt not in INT_TYPES:
+                raise StTypeError(f"{self.cur}: FOR variable of type {vt}")
+            a, ta, ca = self.expr(s.from_)
+            b, tb, cb = self.expr(s.to)
+            st, ts, cs = self.expr(s.step) if s.step is not None else ("1", ANYINT, 1)
+            if self.const_for and (ca is None or cb is None or cs is None):
+                raise StTypeError(f"{self.cur}: FOR loop with non-constant bounds {s}")
+            for x, tx in ((ca, ta), (cb, tb), (cs, ts)):
+                self._assignable(vt, tx, x, "FOR bound")
+            if cs == 0:
+                raise StTypeError(f"{self.cur}: FOR step 0")
+            stop = cb + (1 if cs > 0 else -1)
+            k = f"_k{self.level}"
+            self.emit(f"for {k} in range({ca}, {stop}, {cs}):")
+            self.level += 1
+            self.emit(f"{var} = {k}")
+            self.stmts(s.statements)
+            self.level -= 1
+        elif isinstance(s, tf.FunctionCallStatement):
+            self.fb_call(s)
+        elif isinstance(s, getattr(tf, "EmptyStatement", ())):
+            self.emit("pass")
+        else:
+            raise StTypeError(f"{self.cur}: unsupported statement {type(s).__name__}: {s}")
+
+    def fb_call(self, s) -> None:
+        from blark import transform as tf
+
+        name = s.name
+        if not isinstance(name, tf.SimpleVariable):
+            raise StTypeError(f"{self.cur}: unsupported call of {name}")
+        uname = str(name.name).upper()
+        if uname in self.pous and self.pous[uname].kind == "function":
+            src, _, _ = self._call_expr(tf.FunctionCall(name=name, parameters=s.parameters,
+                                                        dereferenced=False))
+            self.emit(src)
+            return
+        inst = self._lookup(uname)
+        if not isinstance(inst.type, _Fb):
+            raise StTypeError(f"{self.cur}: {uname} is not an FB instance")
+        fb = inst.type.name
+        fvars = self.vars[fb]
+        tmp = f"_i{self.level}"
+        self.emit(f"{tmp} = {inst.py}")
+        bound = set()
+        for prm in s.parameters:
+            if not isinstance(prm, tf.InputParameterAssignment) or prm.name is None:
+                raise StTypeError(f"{self.cur}: FB calls use formal inputs ({s})")
+            pname = str(prm.name.name).upper()
+            info = fvars.get(pname)
+            if info is None or info.kind not in ("input", "in_out"):
+                raise StTypeError(f"{self.cur}: {fb} has no input {pname}")
+            src, t, c = self.expr(prm.value)
+            if info.kind == "in_out":
+                if t != info.type or c is not None:
+                    raise StTypeError(f"{self.cur}: VAR_IN_OUT {pname} of {fb} needs a "
+                                      f"variable of type {info.type}, got {t}")
+                self.emit(f"{tmp}.v_{pname} = {src}")
+            else:
+                self._assignable(info.type, t, c, f"input {pname} of {fb}")
+                self.emit(f"{tmp}.v_{pname} = {src}")
+            bound.add(pname)
+        for v in fvars.values():
+            if v.kind == "in_out" and v.name not in bound:
+                raise StTypeError(f"{self.cur}: VAR_IN_OUT {v.name} of {fb} is not passed")
+        self.emit(f"run_{fb}({tmp})")
+
+    # -- POUs ----------------------------------------------------------------------------
+    def compile(self) -> str:
+        for name in self.order:
+            self.pou(self.pous[name])
+            self.seen.append(name)
+        return "\n".join(self.lines) + "\n"
+
+    def _init_src(self, v: _VarInfo) -> str:
+        if isinstance(v.type, _Fb):
+            return f"FB_{v.type.name}()"
+        if isinstance(v.type, _Arr):
+            return f"{list(v.init)!r}"
+        return repr(v.init)
+
+    def pou(self, p: ParsedPou) -> None:
+        name = p.name.upper()
+        self.cur = name
+        self.scope = self.vars[name]
+        vs = list(self.scope.values())
+        for v in vs:
+            if isinstance(v.type, _Fb) and v.type.name not in self.seen:
+                raise StTypeError(f"{name}: FB type {v.type.name} used before it is declared")
+        self.level = 0
+        if p.kind == "function":
+            ins = [v for v in vs if v.kind == "fn_input"]
+            self.emit(f"def fn_{name}({', '.join(v.py for v in ins)}):")
+            self.level = 1
+            for v in vs:
+                if v.kind in ("fn_local", "ret"):
+                    init = self._init_src(v) if v.kind != "ret" else repr(self._default(v.type))
+                    self.emit(f"{v.py} = {init}")
+            self.stmts(p.decl.body)
+            self.emit(f"return r_{name}")
+            self.level = 0
+            self.emit("")
+            return
+        slots = [v.py[len("self."):] for v in vs if v.py.startswith("self.")]
+        self.emit(f"class FB_{name}:")
+        self.emit(f"    __slots__ = {tuple(slots)!r}")
+        self.emit("    def __init__(self):")
+        inits = [v for v in vs if v.py.startswith("self.")]
+        if not inits:
+            self.emit("        pass")
+        for v in inits:
+            init = "None" if v.kind == "in_out" else self._init_src(v)
+            self.emit(f"        {v.py} = {init}")
+        self.emit("")
+        self.emit(f"def run_{name}(self):")
+        self.level = 1
+        for v in vs:
+            if v.kind == "temp":
+                self.emit(f"{v.py} = {self._init_src(v)}")
+        self.stmts(p.decl.body)
+        self.level = 0
+        self.emit("")
+
+
+class StProgram:
+    """Parsed, checked and compiled ST: instantiate FBs/PROGRAMs and run them."""
+
+    def __init__(self, source: str, require_constant_for_bounds: bool = True):
+        pous_text, self.configuration = split_configuration(source)
+        self.pous = parse_pous(pous_text)
+        comp = _Compiler(self.pous, require_constant_for_bounds)
+        self.python_source = comp.compile()
+        self.vars = comp.vars
+        self.kinds = {p.name.upper(): p.kind for p in self.pous}
+        env = dict(_RUNTIME)
+        env.update(comp.consts)
+        filename = "<st-interpreter>"
+        dump = os.environ.get("TMV_FTC_DUMP_ST_INTERPRETER")
+        if dump:
+            path = Path(dump) / "st_program.py"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(self.python_source)
+            filename = str(path)
+        exec(compile(self.python_source, filename, "exec"), env)  # noqa: S102 - own code
+        self.env = env
+
+    def names(self) -> list[str]:
+        return [p.name for p in self.pous]
+
+    def new(self, pou: str):
+        """A fresh instance (power-on values) of a FUNCTION_BLOCK or PROGRAM."""
+        up = pou.upper()
+        if self.kinds.get(up) not in ("function_block", "program"):
+            raise KeyError(f"no FUNCTION_BLOCK or PROGRAM {pou!r}")
+        return self.env[f"FB_{up}"]()
+
+    def run(self, pou: str, inst) -> None:
+        """One call of the instance (inputs set on it beforehand with ``set``)."""
+        self.env[f"run_{pou.upper()}"](inst)
+
+    def function(self, name: str):
+        return self.env[f"fn_{name.upper()}"]
+
+    @staticmethod
+    def set(inst, var: str, value) -> None:
+        setattr(inst, f"v_{var.upper()}", value)
+
+    @staticmethod
+    def get(inst, var: str):
+        return getattr(inst, f"v_{var.upper()}")
+
+    def runner(self, pou: str, inputs: list[str], outputs: list[str]):
+        """A step function: ``step(values) -> [outputs]`` for one instance of ``pou``."""
+        inst = self.new(pou)
+        run = self.env[f"run_{pou.upper()}"]
+        ins = [f"v_{n.upper()}" for n in inputs]
+        outs = [f"v_{n.upper()}" for n in outputs]
+
+        def step(values):
+            for a, v in zip(ins, values):
+                setattr(inst, a, v)
+            run(inst)
+            return [getattr(inst, a) for a in outs]
+
+        step.instance = inst
+        return step
+
+
+def load(source: str) -> StProgram:
+    return StProgram(source)

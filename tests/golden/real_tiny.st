@@ -1,0 +1,141 @@
+(* ======================================================================================
+   FUNCTION_BLOCK TINY_Integrator: block Integrator
+   Implements: MODEL.md (1)
+   Python source: tests/test_codegen_programs.py
+   Program: tiny, target s7-1200, profile REAL (32-bit float)
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+FUNCTION_BLOCK TINY_Integrator
+VAR_INPUT
+    X_sat : REAL; (* from process image input (saturated); [-10, 10] *)
+    G : BOOL; (* from process image *)
+END_VAR
+VAR_OUTPUT
+    acc_state_prev : REAL; (* acc at the start of the scan; [-100, 100] *)
+    t16 : REAL; (* [0.099609375, 20.0996094] *)
+END_VAR
+VAR_IN_OUT
+    SatFlags : ARRAY[0..1] OF BOOL; (* overflow flags of the saturation sites (latched) *)
+END_VAR
+VAR
+    acc_state : REAL := 0.0; (* state; integral; [-100, 100] *)
+END_VAR
+VAR_TEMP
+    t4 : REAL; (* [-0.0999999046, 0.0999999046] *)
+    t5 : REAL; (* [-100.1, 100.1] *)
+    acc_next : REAL; (* [-100, 100] *)
+    t7 : REAL; (* [-100, 100] *)
+    t8 : REAL; (* [-100, 100] *)
+    t9 : REAL; (* [0, 100] *)
+    t11 : REAL; (* [1, 101] *)
+    t12 : REAL; (* [1, 10.0498047] *)
+    t13 : REAL; (* [0, 10] *)
+    t15 : REAL; (* [0.5, 10] *)
+END_VAR
+    acc_state_prev := acc_state;
+    t4 := X_sat * 0.01;
+    t5 := acc_state_prev + t4;
+    acc_next := t5;
+    IF acc_next > 100.0 THEN
+        acc_next := 100.0;
+        SatFlags[1] := TRUE;
+    ELSIF acc_next < (-100.0) THEN
+        acc_next := (-100.0);
+        SatFlags[1] := TRUE;
+    END_IF;
+    t7 := SEL(G, acc_state_prev, acc_next);
+    t8 := t7;
+    t9 := ABS(acc_state_prev);
+    t11 := t9 + 1.0;
+    t12 := SQRT(t11);
+    t13 := ABS(X_sat);
+    t15 := MAX(t13, 0.5);
+    t16 := t12 / t15;
+    (* state update (the values for the next scan) *)
+    acc_state := t8;
+END_FUNCTION_BLOCK
+
+(* ======================================================================================
+   FUNCTION_BLOCK TINY_Controller: controller tiny, the process image interface
+     Golden-file program.
+   Program: tiny, target s7-1200, profile REAL (32-bit float)
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+FUNCTION_BLOCK TINY_Controller
+VAR_INPUT
+    X : DINT; (* input X [m]; raw = value * 2**16; declared [-10, 10] *)
+    G : BOOL; (* gate *)
+END_VAR
+VAR_OUTPUT
+    Y : REAL; (* output; REAL value *)
+    ACC : REAL; (* REAL value *)
+    SatFlags : ARRAY[0..1] OF BOOL; (* overflow flag of each saturation site (latched) *)
+    OVERFLOW : BOOL; (* OR of SatFlags *)
+END_VAR
+VAR
+    fbIntegrator : TINY_Integrator; (* block Integrator *)
+END_VAR
+VAR_TEMP
+    X_sat : REAL; (* [-10, 10] *)
+    SiteIndex : INT; (* loop index *)
+END_VAR
+    (* input stage: every numeric input saturates to its declared range *)
+    X_sat := DINT_TO_REAL(X) * 1.5258789E-05;
+    IF X_sat > 10.0 THEN
+        X_sat := 10.0;
+        SatFlags[0] := TRUE;
+    ELSIF X_sat < (-10.0) THEN
+        X_sat := (-10.0);
+        SatFlags[0] := TRUE;
+    END_IF;
+    (* block Integrator: MODEL.md (1) *)
+    fbIntegrator(
+        X_sat := X_sat,
+        G := G,
+        SatFlags := SatFlags);
+    (* outputs *)
+    Y := fbIntegrator.t16;
+    ACC := fbIntegrator.acc_state_prev;
+    (* OVERFLOW: any saturation site has limited its value *)
+    OVERFLOW := FALSE;
+    FOR SiteIndex := 0 TO 1 DO
+        OVERFLOW := OVERFLOW OR SatFlags[SiteIndex];
+    END_FOR;
+END_FUNCTION_BLOCK
+
+(* ======================================================================================
+   PROGRAM TINY_Main: one scan of controller tiny
+     Calls the controller once per task cycle; its variables are the process image (assign them AT addresses or from the bus driver).
+   Program: tiny, target s7-1200, profile REAL (32-bit float)
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+PROGRAM TINY_Main
+VAR
+    Ctrl : TINY_Controller; (* the controller *)
+    X : DINT; (* process image input: map to the field value *)
+    G : BOOL; (* process image input: map to the field value *)
+    Y : REAL; (* process image output *)
+    ACC : REAL; (* process image output *)
+    OVERFLOW : BOOL; (* a saturation site has limited a value *)
+END_VAR
+    Ctrl(
+        X := X,
+        G := G);
+    Y := Ctrl.Y;
+    ACC := Ctrl.ACC;
+    OVERFLOW := Ctrl.OVERFLOW;
+END_PROGRAM
+
+(* ======================================================================================
+   CONFIGURATION: runs TINY_Main every T#10ms (the controller's scan period)
+   Strict IEC 61131-3 runtimes (OpenPLC, Beremiz/matiec) load this file as it is.
+   ====================================================================================== *)
+CONFIGURATION TmvFtc_Config
+    RESOURCE TmvFtc_Resource ON PLC
+        TASK Cyclic10ms(INTERVAL := T#10ms, PRIORITY := 1);
+        PROGRAM MainInstance WITH Cyclic10ms : TINY_Main;
+    END_RESOURCE
+END_CONFIGURATION

@@ -1,0 +1,279 @@
+(* ======================================================================================
+   FUNCTION TmvFtc_ISqrt: integer square root, floor(sqrt(N)) for N in [0, 2147483647]
+     As ir.isqrt_plc: a guess from a binary compare cascade, then 5 integer Newton steps Y := MIN(Y, (Y + N / Y) / 2); exact, no data-dependent loop bound.
+   Program: tiny, target s7-1200, profile fixed point, DINT only
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+FUNCTION TmvFtc_ISqrt : DINT
+VAR_INPUT
+    N : DINT; (* >= 0 *)
+END_VAR
+VAR
+    Y : DINT; (* the root *)
+    Step : INT; (* Newton step *)
+END_VAR
+    IF N <= 0 THEN
+        Y := 0;
+    ELSE
+        (* initial guess 2**j, the least j with N < 4**j *)
+        IF N < 65536 THEN
+            IF N < 256 THEN
+                IF N < 16 THEN
+                    IF N < 4 THEN
+                        Y := 2;
+                    ELSE
+                        Y := 4;
+                    END_IF;
+                ELSE
+                    IF N < 64 THEN
+                        Y := 8;
+                    ELSE
+                        Y := 16;
+                    END_IF;
+                END_IF;
+            ELSE
+                IF N < 4096 THEN
+                    IF N < 1024 THEN
+                        Y := 32;
+                    ELSE
+                        Y := 64;
+                    END_IF;
+                ELSE
+                    IF N < 16384 THEN
+                        Y := 128;
+                    ELSE
+                        Y := 256;
+                    END_IF;
+                END_IF;
+            END_IF;
+        ELSE
+            IF N < 16777216 THEN
+                IF N < 1048576 THEN
+                    IF N < 262144 THEN
+                        Y := 512;
+                    ELSE
+                        Y := 1024;
+                    END_IF;
+                ELSE
+                    IF N < 4194304 THEN
+                        Y := 2048;
+                    ELSE
+                        Y := 4096;
+                    END_IF;
+                END_IF;
+            ELSE
+                IF N < 268435456 THEN
+                    IF N < 67108864 THEN
+                        Y := 8192;
+                    ELSE
+                        Y := 16384;
+                    END_IF;
+                ELSE
+                    IF N < 1073741824 THEN
+                        Y := 32768;
+                    ELSE
+                        Y := 65536;
+                    END_IF;
+                END_IF;
+            END_IF;
+        END_IF;
+        FOR Step := 1 TO 5 DO
+            Y := MIN(Y, (Y + N / Y) / 2);
+        END_FOR;
+    END_IF;
+    TmvFtc_ISqrt := Y;
+END_FUNCTION
+
+(* ======================================================================================
+   FUNCTION_BLOCK TINY_Integrator: block Integrator
+   Implements: MODEL.md (1)
+   Python source: tests/test_codegen_programs.py
+   Program: tiny, target s7-1200, profile fixed point, DINT only
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+FUNCTION_BLOCK TINY_Integrator
+VAR_INPUT
+    X_sat : DINT; (* from process image input (saturated); Q16, [-10, 10] *)
+    G : BOOL; (* from process image *)
+END_VAR
+VAR_OUTPUT
+    acc_state_prev : DINT; (* acc at the start of the scan; Q23, [-100, 100] *)
+    t16 : DINT; (* Q11, [0.099609375, 20.0996094] *)
+END_VAR
+VAR_IN_OUT
+    SatFlags : ARRAY[0..1] OF BOOL; (* overflow flags of the saturation sites (latched) *)
+END_VAR
+VAR
+    acc_state : DINT := 0; (* state; integral; Q23, [-100, 100] *)
+END_VAR
+VAR_TEMP
+    t4 : DINT; (* Q34, [-0.0999999046, 0.0999999046] *)
+    t5 : DINT; (* Q24, [-100.1, 100.1] *)
+    acc_next : DINT; (* Q24, [-100, 100] *)
+    t7 : DINT; (* Q24, [-100, 100] *)
+    t8 : DINT; (* Q23, [-100, 100] *)
+    t9 : DINT; (* Q23, [0, 100] *)
+    t11 : DINT; (* Q23, [1, 101] *)
+    t12 : DINT; (* Q12, [1, 10.0498047] *)
+    t13 : DINT; (* Q16, [0, 10] *)
+    t15 : DINT; (* Q16, [0.5, 10] *)
+END_VAR
+    acc_state_prev := acc_state;
+    t4 := (X_sat / 16) * 41943;
+    t5 := (acc_state_prev * 2) + (t4 / 1024);
+    acc_next := t5;
+    IF acc_next > 1677721600 THEN
+        acc_next := 1677721600;
+        SatFlags[1] := TRUE;
+    ELSIF acc_next < (-1677721600) THEN
+        acc_next := (-1677721600);
+        SatFlags[1] := TRUE;
+    END_IF;
+    t7 := SEL(G, (acc_state_prev * 2), acc_next);
+    t8 := (t7 / 2);
+    t9 := ABS(acc_state_prev);
+    t11 := t9 + 8388608;
+    t12 := TmvFtc_ISqrt(N := (t11 * 2));
+    t13 := ABS(X_sat);
+    t15 := MAX(t13, 32768);
+    t16 := (t12 * 32768) / t15;
+    (* state update (the values for the next scan) *)
+    acc_state := t8;
+END_FUNCTION_BLOCK
+
+(* ======================================================================================
+   FUNCTION_BLOCK TINY_Controller: controller tiny, the process image interface
+     Golden-file program.
+   Program: tiny, target s7-1200, profile fixed point, DINT only
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+FUNCTION_BLOCK TINY_Controller
+VAR_INPUT
+    X : DINT; (* input X [m]; raw = value * 2**16; declared [-10, 10] *)
+    G : BOOL; (* gate *)
+END_VAR
+VAR_OUTPUT
+    Y : DINT; (* output; raw = value * 2**11 *)
+    ACC : DINT; (* raw = value * 2**23 *)
+    SatFlags : ARRAY[0..1] OF BOOL; (* overflow flag of each saturation site (latched) *)
+    OVERFLOW : BOOL; (* OR of SatFlags *)
+END_VAR
+VAR
+    fbIntegrator : TINY_Integrator; (* block Integrator *)
+END_VAR
+VAR_TEMP
+    X_sat : DINT; (* Q16, [-10, 10] *)
+    SiteIndex : INT; (* loop index *)
+END_VAR
+    (* input stage: every numeric input saturates to its declared range *)
+    X_sat := X;
+    IF X_sat > 655360 THEN
+        X_sat := 655360;
+        SatFlags[0] := TRUE;
+    ELSIF X_sat < (-655360) THEN
+        X_sat := (-655360);
+        SatFlags[0] := TRUE;
+    END_IF;
+    (* block Integrator: MODEL.md (1) *)
+    fbIntegrator(
+        X_sat := X_sat,
+        G := G,
+        SatFlags := SatFlags);
+    (* outputs *)
+    Y := fbIntegrator.t16;
+    ACC := fbIntegrator.acc_state_prev;
+    (* OVERFLOW: any saturation site has limited its value *)
+    OVERFLOW := FALSE;
+    FOR SiteIndex := 0 TO 1 DO
+        OVERFLOW := OVERFLOW OR SatFlags[SiteIndex];
+    END_FOR;
+END_FUNCTION_BLOCK
+
+(* ======================================================================================
+   PROGRAM TINY_Main: one scan of controller tiny
+     Calls the controller once per task cycle; its variables are the process image (assign them AT addresses or from the bus driver).
+   Program: tiny, target s7-1200, profile fixed point, DINT only
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+PROGRAM TINY_Main
+VAR
+    Ctrl : TINY_Controller; (* the controller *)
+    X : DINT; (* process image input: map to the field value *)
+    G : BOOL; (* process image input: map to the field value *)
+    Y : DINT; (* process image output *)
+    ACC : DINT; (* process image output *)
+    OVERFLOW : BOOL; (* a saturation site has limited a value *)
+END_VAR
+    Ctrl(
+        X := X,
+        G := G);
+    Y := Ctrl.Y;
+    ACC := Ctrl.ACC;
+    OVERFLOW := Ctrl.OVERFLOW;
+END_PROGRAM
+
+(* ======================================================================================
+   PROGRAM TB_tiny: replay test bench of TINY_Controller
+     Replays 3 cycles recorded from the Python executor (from power-on) and compares every output and OVERFLOW; fixed point: every output compared bit for bit. Result: Mismatches = 0 when Done.
+   Program: tiny, target s7-1200, profile fixed point, DINT only
+   Generator: tmv-ftc codegen golden; gain hash sha256:golden
+   Generated from the fixed-point IR; do not edit by hand, regenerate.
+   ====================================================================================== *)
+PROGRAM TB_tiny
+VAR
+    Mismatches : DINT := 0; (* outputs that differed from the recording *)
+    CyclesRun : DINT := 0; (* cycles replayed so far *)
+    Done : BOOL := FALSE; (* TRUE after 3 cycles *)
+    FirstMismatch : DINT := -1; (* first cycle with a difference (-1: none) *)
+    Ctrl : TINY_Controller; (* the controller *)
+END_VAR
+VAR CONSTANT
+    IN_X : ARRAY[0..2] OF DINT := [655360, -65536, 700000]; (* input X per cycle *)
+    IN_G : ARRAY[0..2] OF BOOL := [TRUE, FALSE, TRUE]; (* input G per cycle *)
+    EXP_Y : ARRAY[0..2] OF DINT := [204, 2147, 214]; (* expected Y per cycle (Python executor) *)
+    EXP_ACC : ARRAY[0..2] OF DINT := [0, 838860, 838860]; (* expected ACC per cycle (Python executor) *)
+    EXP_OVERFLOW : ARRAY[0..2] OF BOOL := [FALSE, FALSE, TRUE]; (* expected OVERFLOW per cycle *)
+END_VAR
+    (* one recorded cycle per call; 3 cycles *)
+    IF NOT Done THEN
+        Ctrl(
+            X := IN_X[CyclesRun],
+            G := IN_G[CyclesRun]);
+        IF Ctrl.Y <> EXP_Y[CyclesRun] THEN
+            Mismatches := Mismatches + 1;
+            IF FirstMismatch < 0 THEN
+                FirstMismatch := CyclesRun;
+            END_IF;
+        END_IF;
+        IF Ctrl.ACC <> EXP_ACC[CyclesRun] THEN
+            Mismatches := Mismatches + 1;
+            IF FirstMismatch < 0 THEN
+                FirstMismatch := CyclesRun;
+            END_IF;
+        END_IF;
+        IF Ctrl.OVERFLOW <> EXP_OVERFLOW[CyclesRun] THEN
+            Mismatches := Mismatches + 1;
+            IF FirstMismatch < 0 THEN
+                FirstMismatch := CyclesRun;
+            END_IF;
+        END_IF;
+        CyclesRun := CyclesRun + 1;
+        Done := CyclesRun >= 3;
+    END_IF;
+END_PROGRAM
+
+(* ======================================================================================
+   CONFIGURATION: runs TINY_Main every T#10ms (the controller's scan period)
+   Strict IEC 61131-3 runtimes (OpenPLC, Beremiz/matiec) load this file as it is.
+   ====================================================================================== *)
+CONFIGURATION TmvFtc_Config
+    RESOURCE TmvFtc_Resource ON PLC
+        TASK Cyclic10ms(INTERVAL := T#10ms, PRIORITY := 1);
+        PROGRAM MainInstance WITH Cyclic10ms : TINY_Main;
+        PROGRAM TestBenchInstance WITH Cyclic10ms : TB_tiny;
+    END_RESOURCE
+END_CONFIGURATION

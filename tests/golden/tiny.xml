@@ -1,0 +1,369 @@
+<?xml version="1.0" encoding="utf-8"?>
+<project xmlns="http://www.plcopen.org/xml/tc6_0201" xmlns:xhtml="http://www.w3.org/1999/xhtml">
+  <fileHeader companyName="tmv-ftc" productName="tmv-ftc codegen" productVersion="golden" creationDateTime="2000-01-01T00:00:00" contentDescription="controller tiny, gain hash sha256:golden"/>
+  <contentHeader name="tiny" version="0.1">
+    <coordinateInfo>
+      <fbd><scaling x="1" y="1"/></fbd>
+      <ld><scaling x="1" y="1"/></ld>
+      <sfc><scaling x="1" y="1"/></sfc>
+    </coordinateInfo>
+  </contentHeader>
+  <types>
+    <dataTypes/>
+    <pous>
+      <pou name="TmvFtc_ISqrt" pouType="function">
+        <interface>
+          <returnType><DINT/></returnType>
+          <inputVars>
+            <variable name="N">
+              <type><DINT/></type>
+              <documentation><xhtml:p>&gt;= 0</xhtml:p></documentation>
+            </variable>
+          </inputVars>
+          <localVars>
+            <variable name="Y">
+              <type><DINT/></type>
+              <documentation><xhtml:p>the root</xhtml:p></documentation>
+            </variable>
+            <variable name="Step">
+              <type><INT/></type>
+              <documentation><xhtml:p>Newton step</xhtml:p></documentation>
+            </variable>
+          </localVars>
+        </interface>
+        <body>
+          <ST>
+<xhtml:p><![CDATA[
+IF N <= 0 THEN
+    Y := 0;
+ELSE
+    (* initial guess 2**j, the least j with N < 4**j *)
+    IF N < 65536 THEN
+        IF N < 256 THEN
+            IF N < 16 THEN
+                IF N < 4 THEN
+                    Y := 2;
+                ELSE
+                    Y := 4;
+                END_IF;
+            ELSE
+                IF N < 64 THEN
+                    Y := 8;
+                ELSE
+                    Y := 16;
+                END_IF;
+            END_IF;
+        ELSE
+            IF N < 4096 THEN
+                IF N < 1024 THEN
+                    Y := 32;
+                ELSE
+                    Y := 64;
+                END_IF;
+            ELSE
+                IF N < 16384 THEN
+                    Y := 128;
+                ELSE
+                    Y := 256;
+                END_IF;
+            END_IF;
+        END_IF;
+    ELSE
+        IF N < 16777216 THEN
+            IF N < 1048576 THEN
+                IF N < 262144 THEN
+                    Y := 512;
+                ELSE
+                    Y := 1024;
+                END_IF;
+            ELSE
+                IF N < 4194304 THEN
+                    Y := 2048;
+                ELSE
+                    Y := 4096;
+                END_IF;
+            END_IF;
+        ELSE
+            IF N < 268435456 THEN
+                IF N < 67108864 THEN
+                    Y := 8192;
+                ELSE
+                    Y := 16384;
+                END_IF;
+            ELSE
+                IF N < 1073741824 THEN
+                    Y := 32768;
+                ELSE
+                    Y := 65536;
+                END_IF;
+            END_IF;
+        END_IF;
+    END_IF;
+    FOR Step := 1 TO 5 DO
+        Y := MIN(Y, (Y + N / Y) / 2);
+    END_FOR;
+END_IF;
+TmvFtc_ISqrt := Y;
+]]></xhtml:p>
+          </ST>
+        </body>
+        <documentation><xhtml:p>FUNCTION TmvFtc_ISqrt: integer square root, floor(sqrt(N)) for N in [0, 2147483647]
+  As ir.isqrt_plc: a guess from a binary compare cascade, then 5 integer Newton steps Y := MIN(Y, (Y + N / Y) / 2); exact, no data-dependent loop bound.
+Program: tiny, target s7-1200, profile fixed point, DINT only
+Generator: tmv-ftc codegen golden; gain hash sha256:golden
+Generated from the fixed-point IR; do not edit by hand, regenerate.</xhtml:p></documentation>
+      </pou>
+      <pou name="TINY_Integrator" pouType="functionBlock">
+        <interface>
+          <inputVars>
+            <variable name="X_sat">
+              <type><DINT/></type>
+              <documentation><xhtml:p>from process image input (saturated); Q16, [-10, 10]</xhtml:p></documentation>
+            </variable>
+            <variable name="G">
+              <type><BOOL/></type>
+              <documentation><xhtml:p>from process image</xhtml:p></documentation>
+            </variable>
+          </inputVars>
+          <outputVars>
+            <variable name="acc_state_prev">
+              <type><DINT/></type>
+              <documentation><xhtml:p>acc at the start of the scan; Q23, [-100, 100]</xhtml:p></documentation>
+            </variable>
+            <variable name="t16">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q11, [0.099609375, 20.0996094]</xhtml:p></documentation>
+            </variable>
+          </outputVars>
+          <inOutVars>
+            <variable name="SatFlags">
+              <type><array><dimension lower="0" upper="1"/><baseType><BOOL/></baseType></array></type>
+              <documentation><xhtml:p>overflow flags of the saturation sites (latched)</xhtml:p></documentation>
+            </variable>
+          </inOutVars>
+          <localVars>
+            <variable name="acc_state">
+              <type><DINT/></type>
+              <initialValue><simpleValue value="0"/></initialValue>
+              <documentation><xhtml:p>state; integral; Q23, [-100, 100]</xhtml:p></documentation>
+            </variable>
+          </localVars>
+          <tempVars>
+            <variable name="t4">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q34, [-0.0999999046, 0.0999999046]</xhtml:p></documentation>
+            </variable>
+            <variable name="t5">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q24, [-100.1, 100.1]</xhtml:p></documentation>
+            </variable>
+            <variable name="acc_next">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q24, [-100, 100]</xhtml:p></documentation>
+            </variable>
+            <variable name="t7">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q24, [-100, 100]</xhtml:p></documentation>
+            </variable>
+            <variable name="t8">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q23, [-100, 100]</xhtml:p></documentation>
+            </variable>
+            <variable name="t9">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q23, [0, 100]</xhtml:p></documentation>
+            </variable>
+            <variable name="t11">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q23, [1, 101]</xhtml:p></documentation>
+            </variable>
+            <variable name="t12">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q12, [1, 10.0498047]</xhtml:p></documentation>
+            </variable>
+            <variable name="t13">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q16, [0, 10]</xhtml:p></documentation>
+            </variable>
+            <variable name="t15">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q16, [0.5, 10]</xhtml:p></documentation>
+            </variable>
+          </tempVars>
+        </interface>
+        <body>
+          <ST>
+<xhtml:p><![CDATA[
+acc_state_prev := acc_state;
+t4 := (X_sat / 16) * 41943;
+t5 := (acc_state_prev * 2) + (t4 / 1024);
+acc_next := t5;
+IF acc_next > 1677721600 THEN
+    acc_next := 1677721600;
+    SatFlags[1] := TRUE;
+ELSIF acc_next < (-1677721600) THEN
+    acc_next := (-1677721600);
+    SatFlags[1] := TRUE;
+END_IF;
+t7 := SEL(G, (acc_state_prev * 2), acc_next);
+t8 := (t7 / 2);
+t9 := ABS(acc_state_prev);
+t11 := t9 + 8388608;
+t12 := TmvFtc_ISqrt(N := (t11 * 2));
+t13 := ABS(X_sat);
+t15 := MAX(t13, 32768);
+t16 := (t12 * 32768) / t15;
+(* state update (the values for the next scan) *)
+acc_state := t8;
+]]></xhtml:p>
+          </ST>
+        </body>
+        <documentation><xhtml:p>FUNCTION_BLOCK TINY_Integrator: block Integrator
+Implements: MODEL.md (1)
+Python source: tests/test_codegen_programs.py
+Program: tiny, target s7-1200, profile fixed point, DINT only
+Generator: tmv-ftc codegen golden; gain hash sha256:golden
+Generated from the fixed-point IR; do not edit by hand, regenerate.</xhtml:p></documentation>
+      </pou>
+      <pou name="TINY_Controller" pouType="functionBlock">
+        <interface>
+          <inputVars>
+            <variable name="X">
+              <type><DINT/></type>
+              <documentation><xhtml:p>input X [m]; raw = value * 2**16; declared [-10, 10]</xhtml:p></documentation>
+            </variable>
+            <variable name="G">
+              <type><BOOL/></type>
+              <documentation><xhtml:p>gate</xhtml:p></documentation>
+            </variable>
+          </inputVars>
+          <outputVars>
+            <variable name="Y">
+              <type><DINT/></type>
+              <documentation><xhtml:p>output; raw = value * 2**11</xhtml:p></documentation>
+            </variable>
+            <variable name="ACC">
+              <type><DINT/></type>
+              <documentation><xhtml:p>raw = value * 2**23</xhtml:p></documentation>
+            </variable>
+            <variable name="SatFlags">
+              <type><array><dimension lower="0" upper="1"/><baseType><BOOL/></baseType></array></type>
+              <documentation><xhtml:p>overflow flag of each saturation site (latched)</xhtml:p></documentation>
+            </variable>
+            <variable name="OVERFLOW">
+              <type><BOOL/></type>
+              <documentation><xhtml:p>OR of SatFlags</xhtml:p></documentation>
+            </variable>
+          </outputVars>
+          <localVars>
+            <variable name="fbIntegrator">
+              <type><derived name="TINY_Integrator"/></type>
+              <documentation><xhtml:p>block Integrator</xhtml:p></documentation>
+            </variable>
+          </localVars>
+          <tempVars>
+            <variable name="X_sat">
+              <type><DINT/></type>
+              <documentation><xhtml:p>Q16, [-10, 10]</xhtml:p></documentation>
+            </variable>
+            <variable name="SiteIndex">
+              <type><INT/></type>
+              <documentation><xhtml:p>loop index</xhtml:p></documentation>
+            </variable>
+          </tempVars>
+        </interface>
+        <body>
+          <ST>
+<xhtml:p><![CDATA[
+(* input stage: every numeric input saturates to its declared range *)
+X_sat := X;
+IF X_sat > 655360 THEN
+    X_sat := 655360;
+    SatFlags[0] := TRUE;
+ELSIF X_sat < (-655360) THEN
+    X_sat := (-655360);
+    SatFlags[0] := TRUE;
+END_IF;
+(* block Integrator: MODEL.md (1) *)
+fbIntegrator(
+    X_sat := X_sat,
+    G := G,
+    SatFlags := SatFlags);
+(* outputs *)
+Y := fbIntegrator.t16;
+ACC := fbIntegrator.acc_state_prev;
+(* OVERFLOW: any saturation site has limited its value *)
+OVERFLOW := FALSE;
+FOR SiteIndex := 0 TO 1 DO
+    OVERFLOW := OVERFLOW OR SatFlags[SiteIndex];
+END_FOR;
+]]></xhtml:p>
+          </ST>
+        </body>
+        <documentation><xhtml:p>FUNCTION_BLOCK TINY_Controller: controller tiny, the process image interface
+  Golden-file program.
+Program: tiny, target s7-1200, profile fixed point, DINT only
+Generator: tmv-ftc codegen golden; gain hash sha256:golden
+Generated from the fixed-point IR; do not edit by hand, regenerate.</xhtml:p></documentation>
+      </pou>
+      <pou name="TINY_Main" pouType="program">
+        <interface>
+          <localVars>
+            <variable name="Ctrl">
+              <type><derived name="TINY_Controller"/></type>
+              <documentation><xhtml:p>the controller</xhtml:p></documentation>
+            </variable>
+            <variable name="X">
+              <type><DINT/></type>
+              <documentation><xhtml:p>process image input: map to the field value</xhtml:p></documentation>
+            </variable>
+            <variable name="G">
+              <type><BOOL/></type>
+              <documentation><xhtml:p>process image input: map to the field value</xhtml:p></documentation>
+            </variable>
+            <variable name="Y">
+              <type><DINT/></type>
+              <documentation><xhtml:p>process image output</xhtml:p></documentation>
+            </variable>
+            <variable name="ACC">
+              <type><DINT/></type>
+              <documentation><xhtml:p>process image output</xhtml:p></documentation>
+            </variable>
+            <variable name="OVERFLOW">
+              <type><BOOL/></type>
+              <documentation><xhtml:p>a saturation site has limited a value</xhtml:p></documentation>
+            </variable>
+          </localVars>
+        </interface>
+        <body>
+          <ST>
+<xhtml:p><![CDATA[
+Ctrl(
+    X := X,
+    G := G);
+Y := Ctrl.Y;
+ACC := Ctrl.ACC;
+OVERFLOW := Ctrl.OVERFLOW;
+]]></xhtml:p>
+          </ST>
+        </body>
+        <documentation><xhtml:p>PROGRAM TINY_Main: one scan of controller tiny
+  Calls the controller once per task cycle; its variables are the process image (assign them AT addresses or from the bus driver).
+Program: tiny, target s7-1200, profile fixed point, DINT only
+Generator: tmv-ftc codegen golden; gain hash sha256:golden
+Generated from the fixed-point IR; do not edit by hand, regenerate.</xhtml:p></documentation>
+      </pou>
+    </pous>
+  </types>
+  <instances>
+    <configurations>
+      <configuration name="TmvFtc_Config">
+        <resource name="TmvFtc_Resource">
+          <task name="Cyclic10ms" priority="1" interval="T#10ms">
+            <pouInstance name="MainInstance" typeName="TINY_Main"/>
+          </task>
+        </resource>
+      </configuration>
+    </configurations>
+  </instances>
+</project>
