@@ -28,7 +28,7 @@ import os
 import struct
 from pathlib import Path
 
-from firmware_model.fixed.ir import Node, Op, Program
+from firmware_model.fixed.ir import Node, Op, Program, scale
 
 __all__ = ["CompiledProgram", "compile_program", "python_source", "MODES"]
 
@@ -50,9 +50,21 @@ class _Emitter:
         self.tmp = 0
 
     # -- helpers ---------------------------------------------------------------------------
+    def ref(self, n: Node) -> str:
+        """How an operand is written: constants as literals, other nodes by their variable."""
+        if n.op is Op.CONST:
+            if self.mode == "fixed":
+                v = n.attrs["value"]
+                return str(v) if v >= 0 else f"({v})"
+            return f"({self.real_const(n)})"
+        return _v(n)
+
     def scaled(self, n: Node, q: int) -> str:
         """Expression for node n brought to frac q (fixed mode), or n itself (float modes)."""
-        name = _v(n)
+        if n.op is Op.CONST and self.mode == "fixed":
+            v = scale(n.attrs["value"], q - n.type.frac)
+            return str(v) if v >= 0 else f"({v})"
+        name = self.ref(n)
         if self.mode != "fixed" or n.is_bool:
             return name
         d = q - n.type.frac
@@ -97,7 +109,10 @@ class _Emitter:
         q = 0 if n.is_bool else n.type.frac
         a = n.args
         if op is Op.CONST:
-            self.emit(f"{v} = {n.attrs['value'] if fixed else self.real_const(n)}")
+            if self.trace:  # otherwise constants are literals where they are used
+                self.emit(f"{v} = {n.attrs['value'] if fixed else self.real_const(n)}")
+                self.emit(f"V[{n.id}] = {v}")
+            return
         elif op is Op.INPUT:
             k = self.p.inputs.index(n)
             if n.is_bool:
@@ -130,7 +145,7 @@ class _Emitter:
                 else:
                     self.emit(f"{v} = {x} * {y}")
             else:
-                self.emit(f"{v} = {self.r32(f'{_v(a[0])} * {_v(a[1])}')}")
+                self.emit(f"{v} = {self.r32(f'{self.ref(a[0])} * {self.ref(a[1])}')}")
         elif op is Op.DIV:
             if fixed:
                 m, k = n.attrs["num"], n.attrs["den"]
@@ -142,12 +157,12 @@ class _Emitter:
                 self.emit(f"{ty} = {y}")
                 self.emit(f"{v} = {tx} // {ty} if ({tx} ^ {ty}) >= 0 else -(-{tx} // {ty})")
             else:
-                self.emit(f"{v} = {self.r32(f'{_v(a[0])} / {_v(a[1])}')}")
+                self.emit(f"{v} = {self.r32(f'{self.ref(a[0])} / {self.ref(a[1])}')}")
         elif op is Op.SQRT:
             if fixed:
                 self.emit(f"{v} = _isqrt({self.scaled(a[0], a[0].type.frac + n.attrs['pre'])})")
             else:
-                self.emit(f"{v} = {self.r32(f'_sqrt({_v(a[0])})')}")
+                self.emit(f"{v} = {self.r32(f'_sqrt({self.ref(a[0])})')}")
         elif op in (Op.MIN, Op.MAX):
             f = "min" if op is Op.MIN else "max"
             self.emit(f"{v} = {f}({self.scaled(a[0], q)}, {self.scaled(a[1], q)})")
@@ -162,24 +177,24 @@ class _Emitter:
             self.emit(f"elif {v} < {lo}:")
             self.emit(f"    {v} = {lo}")
         elif op is Op.SEL:
-            self.emit(f"{v} = {self.scaled(a[2], q)} if {_v(a[0])} else "
+            self.emit(f"{v} = {self.scaled(a[2], q)} if {self.ref(a[0])} else "
                       f"{self.scaled(a[1], q)}")
         elif op is Op.CMP:
             cq = n.attrs["q"]
             self.emit(f"{v} = {self.scaled(a[0], cq)} {_PYREL[n.attrs['rel']]} "
                       f"{self.scaled(a[1], cq)}")
         elif op is Op.AND:
-            self.emit(f"{v} = {_v(a[0])} and {_v(a[1])}")
+            self.emit(f"{v} = {self.ref(a[0])} and {self.ref(a[1])}")
         elif op is Op.OR:
-            self.emit(f"{v} = {_v(a[0])} or {_v(a[1])}")
+            self.emit(f"{v} = {self.ref(a[0])} or {self.ref(a[1])}")
         elif op is Op.NOT:
-            self.emit(f"{v} = not {_v(a[0])}")
+            self.emit(f"{v} = not {self.ref(a[0])}")
         elif op is Op.CAST:
             if fixed and "pre_limit" in n.attrs:
                 lo, hi = n.attrs["pre_limit"]
                 t = f"t{self.tmp}"
                 self.tmp += 1
-                self.emit(f"{t} = {_v(a[0])}")
+                self.emit(f"{t} = {self.ref(a[0])}")
                 self.emit(f"if {t} > {hi}:")
                 self.emit(f"    {t} = {hi}")
                 self.emit(f"    F[{n.site}] = 1")
@@ -193,15 +208,15 @@ class _Emitter:
             if fixed:
                 self.emit(f"{v} = {self.scaled(a[0], q)}")
             elif n.attrs.get("int"):
-                self.emit(f"{v} = float(int({_v(a[0])}))")  # truncation to an integer
+                self.emit(f"{v} = float(int({self.ref(a[0])}))")  # truncation to an integer
             else:
-                self.emit(f"{v} = {_v(a[0])}")
+                self.emit(f"{v} = {self.ref(a[0])}")
         elif op is Op.LOOKUP:
             tab = n.attrs["table"]
-            idx = _v(a[0]) if fixed else f"int({_v(a[0])})"
+            idx = self.ref(a[0]) if fixed else f"int({self.ref(a[0])})"
             self.emit(f"{v} = TAB_{tab.name}[{idx}]")
         elif op is Op.B2I:
-            self.emit(f"{v} = {'1' if fixed else '1.0'} if {_v(a[0])} else "
+            self.emit(f"{v} = {'1' if fixed else '1.0'} if {self.ref(a[0])} else "
                       f"{'0' if fixed else '0.0'}")
         else:  # pragma: no cover - every op is handled above
             raise NotImplementedError(op)
@@ -215,9 +230,9 @@ class _Emitter:
         for n in p.nodes:
             self.node(n)
         for st in p.states:
-            self.emit(f"S[{st.index}] = {_v(st.next)}")
+            self.emit(f"S[{st.index}] = {self.ref(st.next)}")
         for k, (_, n, _) in enumerate(p.outputs):
-            self.emit(f"O[{k}] = {_v(n)}")
+            self.emit(f"O[{k}] = {self.ref(n)}")
         self.emit("return O")
         head = [f"# generated by firmware_model.fixed.executor: program {p.name!r}, "
                 f"mode {self.mode!r}", "def step(I):"]

@@ -43,8 +43,8 @@ def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a):
         bt0 = m11 * res0 + m21 * res1
         bt1 = m12 * res0 + m22 * res1
         det = maximum(a11 * a22 - a12 * a12, eg.eps_u * eg.eps_u)
-        c0 = divide(a22 * bt0 - a12 * bt1, det, -C_RANGE, C_RANGE)
-        c1 = divide(a11 * bt1 - a12 * bt0, det, -C_RANGE, C_RANGE)
+        c0 = divide(a22 * bt0 - a12 * bt1, det, -C_RANGE, C_RANGE).named("corr_L")
+        c1 = divide(a11 * bt1 - a12 * bt0, det, -C_RANGE, C_RANGE).named("corr_R")
         a = T / (eg.t_filter + T)
         sc = eg.delta_scale
         new_eta = []

@@ -83,7 +83,7 @@ def fdi_block(p: ProgramBuilder, params, gains, y, new, x, f_p, f_w, armed: Sig,
             var.next(select(test & seen, var_new, var))
             prev.next(select(test, raw[i], prev))
             seen.next(seen | test)
-            sigma = maximum(sqrt(var), fl)
+            sigma = maximum(sqrt(var), fl).named(f"sigma_{i}")
             over = abs(raw[i]) > sigma * p.const(g.k_sigma) + p.const(g.fdi_margin[i])
             tested = test & ~warm
             cnt1 = minimum(count + p.const(1.0, frac=0), 1000.0)

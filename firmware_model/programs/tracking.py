@@ -33,9 +33,9 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig):
                  equations="MODEL.md §4 (differentiator), §7 (implicit discretisation)"):
         _, dx = differentiator_channel(p, "ref_x", x_r, first, dg, -1000.0, 1000.0, 5.0)
         _, dy = differentiator_channel(p, "ref_y", y_r, first, dg, -1000.0, 1000.0, 5.0)
-        v_r = hypot(dx, dy)
+        v_r = hypot(dx, dy).named("v_r")
         th_prev = p.state("theta_prev", -PI, PI, doc="last reference heading")
-        th = select(v_r > p.const(1e-3), atan2(dy, dx), th_prev)
+        th = select(v_r > p.const(1e-3), atan2(dy, dx), th_prev).named("theta_r")
         unwrapped = p.state("theta_unwrapped", -1000.0, 1000.0,
                             doc="reference heading, unwrapped")
         unw = (unwrapped + wrap(th - th_prev)).clamp(-1000.0, 1000.0)
@@ -59,20 +59,22 @@ def kinematic_block(p: ProgramBuilder, params, gains, x_hat, x_r: Sig, y_r: Sig,
         X, Y, th, vx, vy = x_hat[0], x_hat[1], x_hat[2], x_hat[3], x_hat[4]
         # beta = atan(v_y / v_x) for v_x > 0.1 (atan2 with a positive x is the same)
         moving = vx > p.const(0.1)
-        beta = select(moving, atan2(vy, maximum(vx, 0.1)), p.const(0.0))
+        beta = select(moving, atan2(vy, maximum(vx, 0.1)), p.const(0.0)).named("beta")
         course = wrap(th + beta)
         s, c = sin_cos(course)
         dX = (x_r - X).clamp(-20.0, 20.0)
         dY = (y_r - Y).clamp(-20.0, 20.0)
-        ex = c * dX + s * dY
-        ey = c * dY - s * dX
-        eth = wrap(th_r - course)
+        ex = (c * dX + s * dY).named("e_x")
+        ey = (c * dY - s * dX).named("e_y")
+        eth = wrap(th_r - course).named("e_theta")
         s_e, c_e = sin_cos(eth)
         g = gains
         v_d = limit(-g.v_max, v_r * c_e + ex * p.const(g.k_x), g.v_max)
         vs = maximum(abs(v_r), 0.2)
         w_d = limit(-g.omega_max, w_r + vs * (ey * p.const(g.k_y) + s_e * p.const(g.k_theta)),
                     g.omega_max)
+        v_d.named("v_d")
+        w_d.named("omega_d")
         dg = DifferentiatorGains(T)
         _, dv = differentiator_channel(p, "cmd_v", v_d, first, dg, -5.0, 5.0, 20.0)
         _, dw = differentiator_channel(p, "cmd_w", w_d, first, dg, -5.0, 5.0, 20.0)
@@ -104,7 +106,7 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
         ints = [p.state(f"smc_int_{k}", -sg.int_limit, sg.int_limit,
                         doc="integral of the signed powers") for k in ("v", "w")]
         s = [e[i] + ints[i] * p.const(sg.beta_c) for i in (0, 1)]
-        ns = maximum(hypot(s[0], s[1]), eps)
+        ns = maximum(hypot(s[0], s[1]), eps).named("s_norm")
         rns = sqrt(ns)
         f1 = divide(p.const(sg.k_c1), rns, 0.0, 1.01 * sg.k_c1 / eps**0.5)  # k_c1 ns^(p-1)
         f2 = rns * p.const(sg.k_c2)                                   # k_c2 ns^(q-1)
@@ -127,7 +129,7 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             # then stays within lim / eta_min
             u_c = limit(-lim, u, lim)
             tau = divide(u_c, maximum(eta[i], 1e-3), -5.0 * lim, 5.0 * lim)
-            taus.append(limit(-lim, tau, lim))
+            taus.append(limit(-lim, tau, lim).named(f"tau_{'LR'[i]}"))
         for i in (0, 1):
             ints[i].next(limit(-sg.int_limit, ints[i] + rho[i] * p.const(T), sg.int_limit))
     return taus[0], taus[1]
