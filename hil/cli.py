@@ -289,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     from hil import cli_hil
 
     cli_hil.add_parser(sub)
+    from hil import cli_demo
+
+    cli_demo.add_parser(sub)
     return p
 
 

@@ -77,13 +77,20 @@ def test_lint_target_fixed_point_is_close(float_e1):
 
 
 def test_s7_1200_fixed_point_tracks_like_the_float_controller_on_e3():
-    """The S7-1200 DINT program on E3 (seed 0, full length): max and RMS position error within
-    1 cm of the float ftc, and no saturation site fires. Issue 4 asks for 5 mm on seeds 0-4:
-    not met yet (docs/firmware.md gives the per-seed figures); this guards what holds."""
-    m_float, _ = _closed_loop("ftc", scenario="E3", duration=None)
-    m, ctrl = _closed_loop("ftc-fixed", scenario="E3", duration=None)
-    assert abs(m["max_pos_err_ss_m"] - m_float["max_pos_err_ss_m"]) < 0.010
-    assert abs(m["rms_pos_err_ss_m"] - m_float["rms_pos_err_ss_m"]) < 0.010
+    """The S7-1200 DINT program on E3 (seed 0, full length): RMS position error within 3 mm of
+    the float ftc, the max below the E3 target 0.15 m, eta_hat at the motors' efficiency
+    (right motor at 60 %), and no saturation site fires. (The max of one noisy run moves by a
+    centimetre for perturbations of 1e-7, so it is compared against the target, not against
+    the float run: docs/firmware.md gives seeds 0-4 of E2 and E3.)"""
+    res_f = run(get_scenario("E3"), make_controller("ftc"), seed=0)
+    ctrl = make_controller("ftc-fixed")
+    res = run(get_scenario("E3"), ctrl, seed=0)
+    m_f, m = res_f.metrics, res.metrics
+    assert abs(m["rms_pos_err_ss_m"] - m_f["rms_pos_err_ss_m"]) < 0.003
+    assert m["max_pos_err_ss_m"] < 0.15
+    est = res.trace.estimates
+    assert abs(est["eta_hat_0"][-1] - 1.0) < 0.03
+    assert abs(est["eta_hat_1"][-1] - 0.6) < 0.03
     assert ctrl.saturations() == []
 
 

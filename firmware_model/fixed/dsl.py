@@ -60,6 +60,9 @@ __all__ = ["ProgramBuilder", "Sig", "StateSig", "TableRef", "minimum", "maximum"
            "select", "bound", "sqrt", "divide", "absolute", "to_int", "as_bool_int", "land",
            "lor", "lnot"]
 
+#: A product with a constant is split when the plain one would drop this many signal bits.
+SPLIT_MIN_SHIFT = 8
+
 #: Constants keep up to this many fraction bits (they are re-quantised where they are used).
 MAX_CONST_FRAC = 60
 
@@ -274,6 +277,9 @@ class ProgramBuilder:
         #: Form products of two signals with a split multiply (``_split_mul``) on 32-bit
         #: targets.
         self.split_products = False
+        #: Products of a signal with a constant: split the signal when the plain product
+        #: would drop ``SPLIT_MIN_SHIFT`` or more of its bits.
+        self.split_const_products = False
         self._splitting = False
 
     # -- structure ---------------------------------------------------------------------
@@ -529,22 +535,30 @@ class ProgramBuilder:
                 and b.node.op is not Op.CONST and a.node is not b.node
                 and not getattr(self.target, "allow_lint", False)):
             return self._split_mul(a, b)
-        return self._plain_mul(a, b)
+        plain = self._plain_mul(a, b)
+        if (self.split_const_products and not self._splitting and b.node.op is Op.CONST
+                and a.node.op is not Op.CONST and plain.node.op is Op.MUL
+                and plain.node.attrs["pre"][0] >= SPLIT_MIN_SHIFT
+                and not getattr(self.target, "allow_lint", False)):
+            # the plain product drops many bits of the signal: split it (the plain node is
+            # left unused and removed by finish())
+            return self._split_mul(a, b, force=True)
+        return plain
 
-    def _split_mul(self, a: Sig, b: Sig) -> Sig:
+    def _split_mul(self, a: Sig, b: Sig, force: bool = False) -> Sig:
         """a * b as a_hi * b + a_lo * b (a split multiply in 32-bit operations): a_hi is a
         truncated to 8 significant bits of its range and a_lo = a - a_hi the small rest, so
         each partial product keeps about 23 bits of b (a plain 32-bit product keeps ~15 of
         each operand). Used for products of two signals when ``split_products`` is set; a
         product whose plain pre-shifts lose little is formed plainly."""
         na, nb = a.node, b.node
-        if na.type.mag.bit_length() < nb.type.mag.bit_length():
+        if nb.op is not Op.CONST and na.type.mag.bit_length() < nb.type.mag.bit_length():
             a, b, na, nb = b, a, nb, na
         bits_a = na.type.mag.bit_length()
         S = na.type.frac + nb.type.frac - self._fit(
             na.type.mag * 2.0**-na.type.frac * nb.type.mag * 2.0**-nb.type.frac,
             na.type.frac + nb.type.frac)
-        if S <= 8 or bits_a <= 12:
+        if not force and (S <= 8 or bits_a <= 12):
             return self._plain_mul(a, b)
         k = na.type.frac - (bits_a - 8)          # a_hi: multiples of 2**-k, 8 bits
         self._splitting = True

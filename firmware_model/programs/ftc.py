@@ -36,6 +36,10 @@ __all__ = ["build", "SPLIT_PRODUCTS"]
 #: 0-2 it moved the max error by -4, -0.5 and +12 mm against the plain products' +5, +3
 #: and +19 mm, made the RMS no better, and costs 54 % more scan time (docs/firmware.md).
 SPLIT_PRODUCTS = False
+#: Products of a signal with a constant that would drop 8 or more bits of the signal are
+#: split (docs/firmware.md: without it the efficiency observer's innovation below 3e-3 is
+#: lost and eta_hat stalls in DINT).
+SPLIT_CONST_PRODUCTS = True
 
 
 def build(params, gains, target=S7_1200, gainset=None):
@@ -57,6 +61,7 @@ def build(params, gains, target=S7_1200, gainset=None):
                        "(Yan et al., Actuators 2025) with the decisions of docs/ftc.md")
     p.prog.gains_hash = gainset.gains_hash
     p.split_products = SPLIT_PRODUCTS
+    p.split_const_products = SPLIT_CONST_PRODUCTS
     io = declare_inputs(p)
     Rx, Rd, Rw, Rp = RANGES["x"], RANGES["d"], RANGES["f_w"], RANGES["f_p"]
     xs = [p.state(f"x_hat_{i}", -Rx[i], Rx[i], program_level=True, doc="state estimate")

@@ -1,0 +1,112 @@
+"""``tmv-ftc demo``: the whole chain in one command (``hil.demo``).
+
+    tmv-ftc demo [--out DIR] [--quick] [--params FILE] [--scenario S] [--seed N]
+                 [--workers N] [--json]
+
+Progress goes to stderr; the S7-1200 budget table, the HIL table and the summary table (or,
+with ``--json``, one JSON object) to stdout. Exit status 0 when every check of the demo
+passed, 1 when one failed (the summary names it), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    d = subparsers.add_parser(
+        "demo", help="the whole chain: gains, ST generation and verification, S7-1200 "
+        "budget, E3 over the CAN bus with ftc-fixed/pid/smc, and a report")
+    d.add_argument("--out", default="demo-out", help="output directory (default: demo-out)")
+    d.add_argument("--quick", action="store_true",
+                   help="a 40 s E3 run and a 300-scan test bench instead of 120 s and 2000")
+    d.add_argument("--params", default=None, metavar="FILE",
+                   help="vehicle parameter override file (.toml/.json, docs/tutorial.md); "
+                        "its gain file is DIR/gains.json")
+    d.add_argument("--scenario", default="E3",
+                   help="E1..E4, E4-paper or a scenario .toml/.json file (default E3)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--workers", type=int, default=None,
+                   help="processes for the HIL runs (default: min(2, CPUs))")
+    d.add_argument("--json", action="store_true", help="print one JSON object")
+    d.set_defaults(func=run)
+    return d
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from firmware_model.params_file import ParamsFileError, load_params
+    from hil.cli import UsageError
+    from hil.demo import DemoConfig, default_workers, report_tables, run_demo
+    from hil.scenarios import ScenarioError, resolve_scenario
+
+    workers = default_workers() if args.workers is None else args.workers
+    if workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if args.params:
+        try:
+            load_params(args.params)
+        except ParamsFileError as exc:
+            raise UsageError(str(exc)) from None
+    try:
+        resolve_scenario(args.scenario)  # bad input: exit 2 before any work
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} exists and is not a directory")
+    if not out.resolve().parent.is_dir():
+        raise UsageError(f"--out {str(out)!r}: the parent directory does not exist")
+    cfg = DemoConfig(out=out, quick=args.quick, scenario=args.scenario,
+                     params_file=args.params, seed=args.seed, workers=workers)
+    res = run_demo(cfg)
+    if args.json:
+        print(json.dumps(res.to_json(), default=str))
+        return 0 if res.ok else 1
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    tables = report_tables(res)
+
+    def show(key, title):
+        head, rows = tables[key]
+        if not rows:
+            return
+        t = Table(title=title)
+        for h in head:
+            t.add_column(h, justify="right" if head.index(h) else "left")
+        for r in rows:
+            t.add_row(*r)
+        console.print(t)
+
+    b = res.budget
+    if b:
+        show("budget", f"ftc on S7-1200, {b['period_ms']:g} ms scan, "
+                       f"{b['clock_hz'] / 1e6:g} MHz")
+        verdict = "within" if b["within_budget"] else "OVER (not met: open item, issue 4)"
+        console.print(f"state {b['state_bytes']} B + tables {b['const_bytes']} B = "
+                      f"{b['memory_bytes']} B of {b['memory_budget_bytes']} B; "
+                      f"{100 * b['share_of_period']:.1f} % of the scan (limit "
+                      f"{100 * b['max_share']:.0f} %): {verdict} budget")
+    show("hil", f"HIL {res.info['scenario']}, lockstep over the virtual bus")
+    show("bus", "bus statistics")
+    head, rows = tables["summary"]
+    t = Table(title=f"tmv-ftc demo: {'all checks passed' if res.ok else 'FAILED'} "
+                    f"in {res.wall_time_s:.1f} s")
+    for h in head:
+        t.add_column(h, justify="right" if h == "time [s]" else "left")
+    style = {"pass": "green", "FAIL": "bold red", "not met (reported only)": "yellow"}
+    for r in rows:
+        s = style.get(r[1], "")
+        t.add_row(r[0], f"[{s}]{r[1]}[/{s}]" if s else r[1], r[2], r[3])
+    console.print(t)
+    if res.files:
+        console.print(f"report: {res.files.get('html')} and {res.files.get('markdown')}")
+    if not res.ok:
+        console.print(f"[bold red]failed checks: {', '.join(res.failed)}[/bold red]")
+    return 0 if res.ok else 1
