@@ -160,13 +160,12 @@ def cmd_budget(args) -> int:
     """``tmv-ftc budget``: per block, operation counts, time at 16 MHz and memory; exit 1
     when the program exceeds the target's share of the scan period or its memory budget."""
     from firmware_model.fixed.cost import program_cost
-    from firmware_model.fixed.targets import S7_1200, UnknownTargetError, get_target
+    from firmware_model.fixed.targets import UnknownTargetError, get_target
     from firmware_model.programs.registry import UnknownProgramError, build_program
 
     try:
         target = get_target(args.target)
-        build_target = S7_1200 if target.real else target
-        prog = build_program(args.controller, target=build_target)
+        prog = build_program(args.controller, target=target)
     except (UnknownTargetError, UnknownProgramError) as exc:
         raise UsageError(str(exc)) from None
     if args.period_ms is not None and not (args.period_ms > 0 and math.isfinite(args.period_ms)):

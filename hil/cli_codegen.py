@@ -46,12 +46,12 @@ class _Usage(Exception):
 
 
 def _target(name: str):
-    from firmware_model.fixed.targets import LINT_TARGET, S7_1200
+    from firmware_model.fixed.targets import LINT_TARGET, S7_1200, S7_1200_REAL
 
     if name == "s7-1200":
         return S7_1200, "fixed"
     if name == "s7-1200-real":
-        return S7_1200, "real32"   # the REAL profile runs the fixed-point program's IR
+        return S7_1200_REAL, "real32"   # the program built for the REAL profile
     if name == "lint":
         return LINT_TARGET, "fixed"
     raise _Usage(f"unknown target {name!r}; expected one of {list(TARGET_CHOICES)!r}")

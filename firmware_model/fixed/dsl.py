@@ -533,13 +533,15 @@ class ProgramBuilder:
             a, b = b, a
         if (self.split_products and not self._splitting and a.node.op is not Op.CONST
                 and b.node.op is not Op.CONST and a.node is not b.node
-                and not getattr(self.target, "allow_lint", False)):
+                and not getattr(self.target, "allow_lint", False)
+                and not getattr(self.target, "real", False)):
             return self._split_mul(a, b)
         plain = self._plain_mul(a, b)
         if (self.split_const_products and not self._splitting and b.node.op is Op.CONST
                 and a.node.op is not Op.CONST and plain.node.op is Op.MUL
                 and plain.node.attrs["pre"][0] >= SPLIT_MIN_SHIFT
-                and not getattr(self.target, "allow_lint", False)):
+                and not getattr(self.target, "allow_lint", False)
+                and not getattr(self.target, "real", False)):
             # the plain product drops many bits of the signal: split it (the plain node is
             # left unused and removed by finish())
             return self._split_mul(a, b, force=True)

@@ -66,8 +66,11 @@ def make_fixed_controller(name: str, params: Params = DEFAULT, gains=None,
         gains = program_gains(name)
     if target is None:
         target = S7_1200_REAL if mode != "fixed" else S7_1200
-    # programs are built for the fixed-point target; the REAL profile runs the same IR
-    build_target = S7_1200 if target.real else target
+    # the REAL profile is the same program built for the REAL target (no split multiplies:
+    # they only serve 32-bit integer precision)
+    build_target = target
+    if mode == "fixed" and target.real:
+        build_target = S7_1200
     ctrl = FixedPointController(params=params, gains=gains, target=build_target, mode=mode,
                                 factory=mod.build)
     ctrl.name = f"{name}-fixed" if mode == "fixed" else f"{name}-real"
