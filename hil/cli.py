@@ -288,8 +288,9 @@ def build_parser() -> argparse.ArgumentParser:
     from hil import cli_hil
 
     cli_hil.add_parser(sub)
-    from hil import cli_demo
+    from hil import cli_campaign, cli_demo
 
+    cli_campaign.add_parser(sub)
     cli_demo.add_parser(sub)
     return p
 

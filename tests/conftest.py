@@ -18,3 +18,18 @@ settings.register_profile("dev", max_examples=50, deadline=None,
 settings.register_profile("discovery", max_examples=2000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHESIS_PROFILE", "dev"))
+
+
+# -- the property suite (issue 7): marker and example counts --------------------------------
+def pytest_terminal_summary(terminalreporter):
+    import sys
+
+    counts = {}
+    for name, mod in list(sys.modules.items()):
+        c = getattr(mod, "PROPERTY_EXAMPLES", None)
+        if isinstance(c, dict) and name.startswith("test_properties"):
+            counts.update(c)
+    if counts:
+        terminalreporter.write_sep("-", "property examples run")
+        for k in sorted(counts):
+            terminalreporter.write_line(f"{k}: {counts[k]}")

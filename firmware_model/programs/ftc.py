@@ -97,11 +97,17 @@ def build(params, gains, target=S7_1200, gainset=None):
     active = started | pose_ok
     u_eff = [etas[j] * u_prev[j] for j in (0, 1)]
 
-    valid, fp, flags = fdi_block(p, params, gains, y, new, xs, fps, fws, armed, started,
+    # Before the estimator runs, the residual and output-error computations still execute (a
+    # dataflow program has no IF around a block); they are fed the estimate itself, so their
+    # declared ranges cannot be exceeded by a vehicle that starts far from the origin (f_p is
+    # zero until the estimator runs).
+    y_run = [select(started, y[i], xs[i]) for i in range(3)] + \
+        [select(started, y[3 + j], p.const(0.0)) for j in (0, 1)]
+    valid, fp, flags = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed, started,
                                  faulty)
     with p.enabled(started):
         sched = gain_schedule_block(p, gainset, xs[3], xs[5])
-        x_o, d_o, fw_o = observer_block(p, params, og, sched, y, valid, xs, ds, fp, fws,
+        x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
                                         u_eff)
     zero = p.const(0.0)
     x_init = [y[0], y[1], y[2], zero, zero, zero]
@@ -116,7 +122,10 @@ def build(params, gains, target=S7_1200, gainset=None):
                  (d_obs[2] - transfer[1]).clamp(-Rd[2], Rd[2])]
         first = ~track_started
         th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y, first)
-        v_d, w_d, dv, dw = kinematic_block(p, params, gains, x_new, io.ref_x, io.ref_y,
+        # likewise the pose seen by the laws is the reference point until the first pose
+        x_law = [select(active, x_new[0], io.ref_x), select(active, x_new[1], io.ref_y),
+                 *x_new[2:]]
+        v_d, w_d, dv, dw = kinematic_block(p, params, gains, x_law, io.ref_x, io.ref_y,
                                            th_r, v_r, w_r, first)
         tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_new[2]),
                                           eta_new, v_d, w_d, dv, dw)
@@ -125,8 +134,8 @@ def build(params, gains, target=S7_1200, gainset=None):
                      equations="docs/ftc.md (arming)"):
             n_arm = round(gains.arm_time / T)
             calm_n = p.state("calm_scans", 0.0, float(n_arm), frac=0, doc="calm scans")
-            dist = hypot((x_new[0] - io.ref_x).clamp(-20.0, 20.0),
-                         (x_new[1] - io.ref_y).clamp(-20.0, 20.0))
+            dist = hypot((x_law[0] - io.ref_x).clamp(-20.0, 20.0),
+                         (x_law[1] - io.ref_y).clamp(-20.0, 20.0))
             ulim = p.const(0.98 * lim)
             calm = (dist < p.const(gains.arm_error)) & (abs(tau_l) < ulim) & \
                 (abs(tau_r) < ulim)

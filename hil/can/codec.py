@@ -172,6 +172,10 @@ class Codec:
     def decode(self, frame_id: int, data, dlc: int | None = None, **flags) -> tuple:
         """(spec, values) of a frame; ``MalformedFrame`` for anything the set does not allow."""
         spec = self.lookup(frame_id, len(data) if dlc is None else dlc, **flags)
+        if len(data) != spec.length:
+            # the DLC said one length and the payload has another
+            raise MalformedFrame("wrong_dlc", f"{spec.name}: expected {spec.length} data "
+                                 f"bytes, got {len(data)}")
         return spec, self.decode_values(spec, data)
 
 

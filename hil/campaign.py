@@ -1,0 +1,458 @@
+"""Fault campaigns: many scenarios, checked against the controller's promises.
+
+A *case* is one closed-loop run: a trajectory, an initial pose, a fault schedule, a seed, a
+controller and a duration. :func:`evaluate` runs it with ``hil.runner.run`` and returns a
+:class:`Verdict`: the metrics and, per property, pass or fail (docs/campaigns.md):
+
+=================  ===========================================================  ===========
+property           claim                                                        envelopes
+=================  ===========================================================  ===========
+``no_raise``       the run completes                                            all
+``finite``         no NaN / inf in the plant state or the torque commands       all
+``torque_limits``  |tau_cmd| <= tau_max (40 N m)                                all
+``eta_range``      eta_hat in [eta_min, 1] at every scan (controllers with it)  all
+``no_saturation``  no overflow bit latched (fixed-point controllers)            assumption-2
+``steady_error``   max position error over [10 s, end] <= STEADY_BOUND_M        assumption-2
+``flagged``        every identifiable fault (``envelopes.IDENTIFIABLE``) with   stress
+                   onset >= ARM_BY_S (5 s) is flagged on its channel within 1 s
+=================  ===========================================================  ===========
+
+Random campaigns draw case ``i`` from its own generator ``default_rng([seed, i])``
+(``hil.envelopes.sample_case``), and results are sorted by case index, so the summary does
+not depend on the number of workers or on the executor (local processes or Dask).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hil.envelopes import (
+    FLAG_WITHIN_S,
+    Envelope,
+    get_envelope,
+    identifiable,
+    magnitude,
+    sample_case,
+)
+from hil.faults import FaultSchedule
+from hil.scenarios import Scenario
+from hil.trajectories import Trajectory, from_dict
+
+__all__ = ["Case", "Verdict", "PROPERTIES", "STEADY_BOUND_M", "STEADY_FROM_S", "ETA_MIN",
+           "evaluate", "random_cases", "file_cases", "run_campaign", "summarise",
+           "write_worst_cases", "plot_campaign", "CampaignResult"]
+
+#: Bound on the steady tracking error in the assumption-2 envelope [m] over
+#: [STEADY_FROM_S, end] (measured worst over 2,000 discovery cases: see docs/campaigns.md).
+STEADY_BOUND_M = 0.2
+STEADY_FROM_S = 10.0
+#: The efficiency observer's projection interval lower end (EfficiencyGains.eta_min).
+ETA_MIN = 0.2
+#: eta_min as the fixed-point program holds it is 0.2 rounded to its Q format
+#: (0.19999998807907104 = 0.2 - 1.2e-8): the eta range is checked with this tolerance.
+ETA_TOL = 2.0**-24
+#: The residual tests must be armed by this time (the float FTC arms after 2.6-2.9 s from a
+#: start within 0.5 m of the reference); identifiable faults from then on must be flagged.
+ARM_BY_S = 5.0
+PROPERTIES = ("no_raise", "finite", "torque_limits", "eta_range", "no_saturation",
+              "steady_error", "flagged")
+_ENVELOPE_PROPS = {
+    "assumption-2": ("no_raise", "finite", "torque_limits", "eta_range", "no_saturation",
+                     "steady_error"),
+    "stress": ("no_raise", "finite", "torque_limits", "eta_range", "flagged"),
+}
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of a campaign (everything needed to replay it)."""
+
+    index: int
+    controller: str
+    trajectory: dict
+    initial_pose: tuple[float, float, float]
+    faults: dict
+    seed: int
+    duration: float
+    envelope: str = "stress"
+
+    @property
+    def schedule(self) -> FaultSchedule:
+        return FaultSchedule.from_dict(self.faults)
+
+    def scenario(self) -> Scenario:
+        return make_scenario(from_dict(self.trajectory), self.initial_pose, self.schedule,
+                             self.duration, name=f"case{self.index}")
+
+
+def make_scenario(traj: Trajectory, pose, schedule: FaultSchedule, duration: float,
+                  name: str = "case") -> Scenario:
+    return Scenario(name, traj, tuple(float(v) for v in pose), schedule,
+                    duration=float(duration),
+                    window=(min(STEADY_FROM_S, 0.5 * duration), float(duration)))
+
+
+@dataclass
+class Verdict:
+    case: Case
+    properties: dict[str, bool | None]
+    metrics: dict = field(default_factory=dict)
+    error: str | None = None
+    flag_times: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return {"case": asdict(self.case), "properties": self.properties,
+                "metrics": self.metrics, "error": self.error, "flag_times": self.flag_times}
+
+
+class _Probe:
+    """Wraps a controller; records the status word (fixed-point) or the flags (float FTC)
+    after each step, for the flag-latency property."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.status: list[int] = []
+
+    def __getattr__(self, item):
+        return getattr(self.inner, item)
+
+    def reset(self):
+        self.status = []
+        self.inner.reset()
+
+    def estimates(self):
+        return self.inner.estimates()
+
+    def step(self, meas, ref):
+        u = self.inner.step(meas, ref)
+        inner = self.inner
+        if hasattr(inner, "exe") and "STATUS" in getattr(inner, "_outputs", {}):
+            self.status.append(int(inner.exe.O[inner._outputs["STATUS"]]))
+        elif hasattr(inner, "faulty"):
+            s = 2 if getattr(inner, "armed", False) else 0
+            for i, f in enumerate(inner.faulty):
+                s |= (1 << (i + 2)) if f else 0
+            self.status.append(s)
+        return u
+
+
+def _flag_check(case: Case, status: np.ndarray, T: float) -> tuple[bool | None, dict]:
+    """Every identifiable fault with onset after arming, lasting >= FLAG_WITHIN_S and ending
+    before the run, is flagged on its channel within FLAG_WITHIN_S of its onset."""
+    from firmware_model.interface import CHANNELS
+
+    if len(status) == 0:
+        return None, {}
+    t = np.arange(len(status)) * T
+    armed = (status & 2) != 0  # reported, not a condition: a controller that never arms fails
+    times = {"armed": float(t[np.argmax(armed)]) if armed.any() else None}
+    for i, ch in enumerate(CHANNELS):
+        on = (status & (1 << (i + 2))) != 0
+        if on.any():
+            times[ch] = round(float(t[np.argmax(on)]), 6)
+    checked = False
+    ok = True
+    for f in case.schedule.sensor:
+        if not identifiable(f):
+            continue
+        end = f.end if f.end is not None else case.duration
+        if f.start < ARM_BY_S or end - f.start < FLAG_WITHIN_S \
+                or f.start + FLAG_WITHIN_S > case.duration - T:
+            continue
+        checked = True
+        ft = times.get(f.channel)
+        if ft is None or ft > f.start + FLAG_WITHIN_S + 1e-9:
+            ok = False
+    return (ok if checked else None), times
+
+
+def evaluate(case: Case, controller=None) -> Verdict:
+    """Run one case and check the properties of its envelope (others are None)."""
+    from firmware_model.controllers import make_controller
+    from hil.runner import run
+
+    t0 = time.perf_counter()
+    props: dict[str, bool | None] = dict.fromkeys(PROPERTIES)
+    wanted = _ENVELOPE_PROPS.get(case.envelope, _ENVELOPE_PROPS["stress"])
+    ctrl = controller if controller is not None else make_controller(case.controller)
+    probe = _Probe(ctrl)
+    try:
+        res = run(case.scenario(), probe, seed=case.seed)
+    except Exception as exc:  # noqa: BLE001 - "nothing raises" is a property
+        props["no_raise"] = False
+        return Verdict(case, {k: v for k, v in props.items() if k in wanted},
+                       error=f"{type(exc).__name__}: {exc}",
+                       wall_time_s=time.perf_counter() - t0)
+    tr = res.trace
+    props["no_raise"] = True
+    props["finite"] = bool(np.isfinite(tr.state).all() and np.isfinite(tr.tau_cmd).all())
+    tau_max = ctrl.params.vehicle.tau_max
+    props["torque_limits"] = bool(np.all(np.abs(tr.tau_cmd) <= tau_max + 1e-9))
+    est = tr.estimates
+    eta = None
+    if "eta_hat" in est:
+        eta = np.asarray(est["eta_hat"])
+    elif "eta_hat_0" in est:
+        eta = np.stack([est["eta_hat_0"], est["eta_hat_1"]], axis=1)
+    if eta is not None:
+        props["eta_range"] = bool(np.all((eta >= ETA_MIN - ETA_TOL) & (eta <= 1.0 + ETA_TOL)))
+    sats = ctrl.saturations() if hasattr(ctrl, "saturations") else None
+    if sats is not None:
+        props["no_saturation"] = not sats
+    props["steady_error"] = bool(res.metrics["max_pos_err_ss_m"] <= STEADY_BOUND_M)
+    T = ctrl.params.timing.controller_period
+    props["flagged"], times = _flag_check(case, np.asarray(probe.status, dtype=np.int64), T)
+    metrics = {k: v for k, v in res.metrics.items() if k != "window_s"}
+    if sats:
+        metrics["saturations"] = sats
+    return Verdict(case, {k: v for k, v in props.items() if k in wanted}, metrics,
+                   flag_times=times, wall_time_s=time.perf_counter() - t0)
+
+
+# -- building campaigns -----------------------------------------------------------------------
+def random_cases(n: int, seed: int, envelope: str | Envelope, controllers,
+                 duration: float | None = None) -> list[Case]:
+    """n random cases per controller (the same n scenarios for every controller)."""
+    env = get_envelope(envelope)
+    dur = env.duration if duration is None else float(duration)
+    cases = []
+    for i in range(n):
+        traj, pose, sched, run_seed = sample_case(seed, i, env)
+        for c in controllers:
+            cases.append(Case(len(cases), c, traj.to_dict(), pose, sched.to_dict(), run_seed,
+                              dur, env.name))
+    return cases
+
+
+def file_cases(path, seed: int, controllers, envelope: str = "stress",
+               scenario: str = "E1", duration: float | None = None) -> list[Case]:
+    """The schedule of a fault file on a named scenario, one case per controller."""
+    from hil.scenarios import get_scenario
+
+    sc = get_scenario(scenario)
+    sched = FaultSchedule.load(path)
+    dur = sc.duration if duration is None else float(duration)
+    return [Case(k, c, sc.trajectory.to_dict(), sc.initial_pose, sched.to_dict(), seed, dur,
+                 envelope) for k, c in enumerate(controllers)]
+
+
+# -- running ------------------------------------------------------------------------------
+def _evaluate_chunk(cases: list[Case]) -> list[Verdict]:
+    from firmware_model.controllers import make_controller
+
+    ctrls = {}
+    out = []
+    for c in cases:
+        if c.controller not in ctrls:
+            ctrls[c.controller] = make_controller(c.controller)
+        out.append(evaluate(c, ctrls[c.controller]))
+    return out
+
+
+def _chunks(cases, size):
+    return [cases[i:i + size] for i in range(0, len(cases), size)]
+
+
+def run_campaign(cases: list[Case], workers: int = 1, executor: str = "local",
+                 scheduler: str | None = None, progress=None, chunk: int = 4,
+                 client=None) -> list[Verdict]:
+    """Evaluate every case; ``progress(done, total)`` after each chunk. Results are sorted by
+    case index whatever the split."""
+    chunks = _chunks(cases, max(1, chunk))
+    results: list[Verdict] = []
+    done = 0
+
+    def tick(part):
+        nonlocal done
+        results.extend(part)
+        done += len(part)
+        if progress is not None:
+            progress(done, len(cases))
+
+    if executor == "dask":
+        try:
+            from dask.distributed import Client, LocalCluster, as_completed
+        except ImportError as exc:  # pragma: no cover - depends on the extra
+            raise RuntimeError("--executor dask needs the optional extra: "
+                               "pip install 'tmv-ftc[dask]'") from exc
+        own = None
+        if client is None:
+            if scheduler:
+                client = own = Client(scheduler)
+            else:
+                cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1,
+                                       processes=True, host="127.0.0.1",
+                                       dashboard_address=None)
+                client = own = Client(cluster)
+        try:
+            futs = client.map(_evaluate_chunk, chunks, pure=False)
+            for fut in as_completed(futs):
+                tick(fut.result())
+        finally:
+            if own is not None:
+                cluster = getattr(own, "cluster", None)
+                own.close()
+                if cluster is not None and not scheduler:
+                    cluster.close()
+    elif executor == "local":
+        if workers <= 1:
+            for ch in chunks:
+                tick(_evaluate_chunk(ch))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futs = [pool.submit(_evaluate_chunk, ch) for ch in chunks]
+                for fut in as_completed(futs):
+                    tick(fut.result())
+    else:
+        raise ValueError(f"executor must be 'local' or 'dask', got {executor!r}")
+    results.sort(key=lambda v: v.case.index)
+    return results
+
+
+# -- summaries --------------------------------------------------------------------------------
+@dataclass
+class CampaignResult:
+    verdicts: list[Verdict]
+    summary: dict
+    wall_time_s: float = 0.0
+
+
+def _worst_key(v: Verdict) -> float:
+    if v.error is not None or not v.properties.get("finite", True):
+        return math.inf
+    return float(v.metrics.get("max_pos_err_ss_m", math.inf))
+
+
+def summarise(verdicts: list[Verdict], worst: int = 5) -> dict:
+    """Pass rate per property, per-controller statistics, the worst cases (deterministic:
+    no wall times in it)."""
+    props = {}
+    for p in PROPERTIES:
+        vals = [v.properties[p] for v in verdicts if v.properties.get(p) is not None]
+        if vals:
+            props[p] = {"checked": len(vals), "passed": int(sum(vals)),
+                        "rate": round(sum(vals) / len(vals), 6)}
+    ctrl = {}
+    for name in sorted({v.case.controller for v in verdicts}):
+        vs = [v for v in verdicts if v.case.controller == name]
+        e = np.array([v.metrics.get("max_pos_err_ss_m", np.nan) for v in vs], dtype=float)
+        ok = e[np.isfinite(e)]
+        ctrl[name] = {
+            "cases": len(vs),
+            "errors": sum(v.error is not None for v in vs),
+            "all_pass": sum(all(x is not False for x in v.properties.values()) for v in vs),
+            "max_err_median_m": float(np.median(ok)) if len(ok) else None,
+            "max_err_p95_m": float(np.percentile(ok, 95)) if len(ok) else None,
+            "max_err_max_m": float(ok.max()) if len(ok) else None,
+        }
+    order = sorted(verdicts, key=lambda v: (-_worst_key(v), v.case.index))
+    worst_cases = []
+    for v in order[:worst]:
+        worst_cases.append({"index": v.case.index, "controller": v.case.controller,
+                            "seed": v.case.seed,
+                            "max_pos_err_ss_m": v.metrics.get("max_pos_err_ss_m"),
+                            "failed": sorted(k for k, x in v.properties.items() if x is False),
+                            "error": v.error, "faults": v.case.faults})
+    return {"cases": len(verdicts), "properties": props, "controllers": ctrl,
+            "worst": worst_cases}
+
+
+def write_worst_cases(verdicts: list[Verdict], out: str | Path, worst: int = 5) -> list[dict]:
+    """For each worst case: ``worst_<k>_faults.toml`` (a fault file) and
+    ``worst_<k>_scenario.toml`` (trajectory, pose, window, duration, faults file) so that
+    ``tmv-ftc simulate --scenario worst_<k>_scenario.toml --faults worst_<k>_faults.toml
+    --controller C --seed S`` replays the case exactly. Returns what was written."""
+    import tomli_w
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    order = sorted(verdicts, key=lambda v: (-_worst_key(v), v.case.index))[:worst]
+    written = []
+    for k, v in enumerate(order, 1):
+        c = v.case
+        ff = out / f"worst_{k}_faults.toml"
+        sf = out / f"worst_{k}_scenario.toml"
+        c.schedule.dump(ff)
+        sc = c.scenario()
+        sf.write_text(tomli_w.dumps({
+            "name": f"campaign case {c.index}", "duration": c.duration,
+            "initial_pose": list(c.initial_pose), "window": list(sc.window),
+            "description": f"{c.envelope} case {c.index}, controller {c.controller}",
+            "trajectory": c.trajectory, "faults": {"file": ff.name}}))
+        cmd = (f"tmv-ftc simulate --scenario {sf} --faults {ff} --controller {c.controller} "
+               f"--seed {c.seed} --json")
+        written.append({"rank": k, "index": c.index, "controller": c.controller,
+                        "seed": c.seed, "faults": str(ff), "scenario": str(sf),
+                        "replay": cmd, "max_pos_err_ss_m": v.metrics.get("max_pos_err_ss_m")})
+    return written
+
+
+def plot_campaign(verdicts: list[Verdict], out: str | Path) -> list[str]:
+    """max error distribution per controller; error against fault magnitude per kind."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    names = sorted({v.case.controller for v in verdicts})
+    fig, ax = plt.subplots(figsize=(7, 4))
+    data = [[v.metrics["max_pos_err_ss_m"] for v in verdicts
+             if v.case.controller == n and "max_pos_err_ss_m" in v.metrics] for n in names]
+    ax.boxplot(data, showfliers=True)
+    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_yscale("log")
+    ax.set_ylabel("max position error, steady window [m]")
+    ax.set_title("max error per controller")
+    fig.tight_layout()
+    p = out / "max_error_per_controller.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    files.append(str(p))
+    kinds: dict[str, list[tuple[float, float, str]]] = {}
+    for v in verdicts:
+        if "max_pos_err_ss_m" not in v.metrics:
+            continue
+        s = v.case.schedule
+        for f in s.sensor:
+            kinds.setdefault(f.kind, []).append((magnitude(f), v.metrics["max_pos_err_ss_m"],
+                                                 v.case.controller))
+        for f in s.actuator:
+            kinds.setdefault("actuator", []).append((magnitude(f),
+                                                     v.metrics["max_pos_err_ss_m"],
+                                                     v.case.controller))
+    if kinds:
+        ks = sorted(kinds)
+        cols = 4
+        rows = math.ceil(len(ks) / cols)
+        fig, axs = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
+        for a, k in zip(axs.flat, ks):
+            for n in names:
+                pts = np.array([(m, e) for m, e, c in kinds[k] if c == n and math.isfinite(m)])
+                if len(pts):
+                    a.scatter(pts[:, 0], pts[:, 1], s=6, label=n)
+            a.set_title(k)
+            a.set_yscale("log")
+            a.set_xlabel("magnitude (1 - eta for actuator; s for stuck/dropout)")
+        for a in list(axs.flat)[len(ks):]:
+            a.axis("off")
+        axs.flat[0].legend(fontsize=7)
+        axs.flat[0].set_ylabel("max e_p [m]")
+        fig.tight_layout()
+        p = out / "error_vs_magnitude.png"
+        fig.savefig(p, dpi=90)
+        plt.close(fig)
+        files.append(str(p))
+    return files

@@ -1,0 +1,244 @@
+"""Fault envelopes as data: the bounds that both the hypothesis strategies (``hil.strategies``)
+and the campaign's seeded random sampler (``hil.campaign``, :func:`sample_case`) draw from.
+
+Two envelopes (docs/campaigns.md):
+
+``assumption-2``
+    The regime where the paper's guarantees apply: *gradual* sensor faults (bounded noise, slow
+    drift, small gain errors) and *slow* efficiency loss (a ramp of at least 10 s to eta >= 0.6).
+    Every fault kind of this envelope has a bounded rate of change, which is what Assumption 2
+    of the paper asks of the faults the observers must track.
+``stress``
+    Everything the foundation can inject: abrupt steps (bias), stuck values, dropouts, spikes,
+    gain errors, noise, drift, on every channel, with actuator losses down to eta = 0.3 (steps
+    or ramps). Bus faults of the HIL harness (drop, corrupt, replay, silence...) belong to this
+    envelope too (``hil.strategies.bus_fault_schedules``).
+
+Magnitudes are per channel class: ``pos`` (x, y) in m, ``theta`` in rad, ``wheel`` (omega_l,
+omega_r) in rad/s; ``noise`` is a ``level`` (fraction of the channel's scale, as the paper's
+"5 %"). ``stuck`` holds the value read at onset and ``dropout`` has no magnitude: their
+magnitude for plots is the fault's duration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from firmware_model.interface import CHANNELS
+from hil.faults import SENSOR_KINDS, ActuatorFault, FaultSchedule, SensorFault
+from hil.trajectories import Circle, FigureEight, Trajectory
+
+__all__ = ["Envelope", "ENVELOPES", "get_envelope", "channel_class", "magnitude",
+           "sample_schedule", "sample_trajectory", "sample_pose", "sample_case",
+           "start_pose", "IDENTIFIABLE", "identifiable"]
+
+Range = tuple[float, float]
+
+
+def channel_class(channel: str) -> str:
+    return {"x": "pos", "y": "pos", "theta": "theta"}.get(channel, "wheel")
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """The bounds of one envelope (every range is [lo, hi], inclusive)."""
+
+    name: str
+    doc: str
+    #: sensor fault kinds drawn, and the channels they go on
+    sensor_kinds: tuple[str, ...]
+    channels: tuple[str, ...] = CHANNELS
+    #: number of sensor / actuator faults in one schedule
+    n_sensor: tuple[int, int] = (0, 2)
+    n_actuator: tuple[int, int] = (0, 1)
+    #: onset of a fault [s] and its length [s] (None: open-ended allowed, with p = 1/2)
+    onset: Range = (5.0, 10.0)
+    length: Range = (1.0, 10.0)
+    open_ended: bool = True
+    #: kind -> field -> channel class -> range
+    magnitudes: dict = field(default_factory=dict)
+    #: actuator: efficiency reached and the ramp length [s] (0: a step allowed when lo = 0)
+    eta: Range = (0.6, 1.0)
+    ramp: Range = (10.0, 30.0)
+    #: trajectories: circle radius [m], circle speed [m/s], figure-eight scale ax [m]
+    #: (ay = ax / 2), figure-eight angular rate [rad/s]; probability of a figure-eight
+    radius: Range = (6.0, 15.0)
+    speed: Range = (0.5, 1.2)
+    eight_scale: Range = (8.0, 14.0)
+    eight_omega: Range = (0.06, 0.1)
+    p_eight: float = 0.3
+    #: initial pose: offset from the reference's start point [m] and heading offset [rad]
+    pose_offset: Range = (0.0, 0.5)
+    heading_offset: Range = (-0.2, 0.2)
+    #: run length the properties use [s]
+    duration: float = 20.0
+
+    def kind_fields(self, kind: str) -> dict:
+        return self.magnitudes.get(kind, {})
+
+
+_A2_MAG = {
+    "noise": {"level": {"pos": (0.0, 0.005), "theta": (0.0, 0.005), "wheel": (0.0, 0.01)}},
+    "drift": {"rate": {"pos": (-0.01, 0.01), "theta": (-0.002, 0.002),
+                       "wheel": (-0.02, 0.02)}},
+    "scale": {"gain": {"pos": (0.995, 1.005), "theta": (0.99, 1.01), "wheel": (0.98, 1.02)}},
+}
+
+_STRESS_MAG = {
+    "noise": {"level": {"pos": (0.0, 0.1), "theta": (0.0, 0.1), "wheel": (0.0, 0.1)}},
+    "bias": {"value": {"pos": (-3.0, 3.0), "theta": (-1.0, 1.0), "wheel": (-10.0, 10.0)}},
+    "drift": {"rate": {"pos": (-0.2, 0.2), "theta": (-0.05, 0.05), "wheel": (-1.0, 1.0)}},
+    "stuck": {},
+    "dropout": {},
+    "spike": {"amplitude": {"pos": (0.1, 5.0), "theta": (0.05, 2.0), "wheel": (1.0, 30.0)},
+              "probability": {"pos": (0.01, 0.2), "theta": (0.01, 0.2), "wheel": (0.01, 0.2)}},
+    "scale": {"gain": {"pos": (0.5, 1.5), "theta": (0.5, 1.5), "wheel": (0.0, 2.0)}},
+}
+
+ENVELOPES: dict[str, Envelope] = {
+    "assumption-2": Envelope(
+        name="assumption-2",
+        doc="gradual sensor faults (noise <= 0.5 % of scale (1 % on wheels), drift <= 1 cm/s, "
+            "2 mrad/s, 0.02 rad/s^2, gain within 0.5 % / 1 % / 2 %) and slow efficiency loss "
+            "(ramps of 10-30 s to eta >= 0.6): the paper's Assumption 2 regime",
+        sensor_kinds=("noise", "drift", "scale"),
+        magnitudes=_A2_MAG,
+        eta=(0.6, 1.0), ramp=(10.0, 30.0),
+        # the start within 10 m of the origin: the residual range of the fixed-point FDI
+        # (see docs/campaigns.md, "Found": a start farther out latches an overflow bit)
+        radius=(5.0, 9.4), eight_scale=(8.0, 12.0)),
+    "stress": Envelope(
+        name="stress",
+        doc="every sensor fault kind on every channel (abrupt biases up to 3 m / 1 rad / "
+            "10 rad/s, stuck values, dropouts, spikes, gain 0-2 on wheels), actuator steps or "
+            "ramps down to eta = 0.3; bus faults in the HIL",
+        sensor_kinds=tuple(SENSOR_KINDS),
+        n_sensor=(1, 3), n_actuator=(0, 2),
+        onset=(3.0, 14.0), length=(0.2, 10.0),
+        magnitudes=_STRESS_MAG,
+        eta=(0.3, 1.0), ramp=(0.0, 10.0)),
+}
+
+
+def get_envelope(name: str | Envelope) -> Envelope:
+    if isinstance(name, Envelope):
+        return name
+    try:
+        return ENVELOPES[name]
+    except KeyError:
+        raise ValueError(f"unknown envelope {name!r}; expected one of "
+                         f"{sorted(ENVELOPES)!r}") from None
+
+
+# -- what is identifiable with this sensor set ------------------------------------------------
+#: A fault the FTC's residual tests must flag within ``FLAG_WITHIN_S`` of its onset, provided
+#: the onset is after the tests armed and the fault lasts at least that long: (kind, channel
+#: class) -> the least |magnitude| (bias: |value|, scale: |gain - 1|). Pose jumps above the
+#: test threshold (k_sigma sigma + margin: 0.33 m, 0.07 rad) with a factor 1.5; a wheel
+#: channel off the slip envelope (0.08 |Omega| + 0.5 rad/s at Omega ~ 20 rad/s).
+#: Stuck values, dropouts, drift, noise and spikes are not in the list: a value stuck at
+#: constant speed, a slow drift or an isolated spike is consistent with the model (or is
+#: handled as a missing sample), so the sensor set cannot tell it from the truth.
+IDENTIFIABLE: dict[tuple[str, str], float] = {
+    ("bias", "pos"): 0.5,
+    ("bias", "theta"): 0.2,
+    ("bias", "wheel"): 5.0,
+    ("scale", "wheel"): 0.5,
+}
+FLAG_WITHIN_S = 1.0
+
+
+def magnitude(f: SensorFault | ActuatorFault) -> float:
+    """One number per fault for plots: |value|, |rate|, level, amplitude, |gain - 1|,
+    1 - eta; the duration for stuck and dropout (inf when open-ended)."""
+    if isinstance(f, ActuatorFault):
+        return 1.0 - f.eta
+    k = f.kind
+    if k == "bias":
+        return abs(f.value)
+    if k == "drift":
+        return abs(f.rate)
+    if k == "noise":
+        return f.level if f.level is not None else f.sigma
+    if k == "spike":
+        return f.amplitude
+    if k == "scale":
+        return abs(f.gain - 1.0)
+    return math.inf if f.end is None else f.end - f.start
+
+
+def identifiable(f: SensorFault) -> bool:
+    thr = IDENTIFIABLE.get((f.kind, channel_class(f.channel)))
+    return thr is not None and magnitude(f) >= thr
+
+
+# -- the seeded sampler (numpy) ---------------------------------------------------------------
+def _u(rng: np.random.Generator, r: Range) -> float:
+    return float(rng.uniform(r[0], r[1])) if r[1] > r[0] else float(r[0])
+
+
+def sample_sensor_fault(rng: np.random.Generator, env: Envelope) -> SensorFault:
+    kind = env.sensor_kinds[int(rng.integers(len(env.sensor_kinds)))]
+    channel = env.channels[int(rng.integers(len(env.channels)))]
+    start = round(_u(rng, env.onset), 3)
+    end = None
+    if not env.open_ended or rng.random() < 0.5:
+        end = round(start + max(0.01, _u(rng, env.length)), 3)
+    kw = {}
+    cls = channel_class(channel)
+    for fname, per in env.kind_fields(kind).items():
+        kw[fname] = _u(rng, per[cls])
+    return SensorFault(kind=kind, channel=channel, start=start, end=end, **kw)
+
+
+def sample_actuator_fault(rng: np.random.Generator, env: Envelope) -> ActuatorFault:
+    side = ("left", "right")[int(rng.integers(2))]
+    return ActuatorFault(side=side, eta=_u(rng, env.eta), start=round(_u(rng, env.onset), 3),
+                         ramp=_u(rng, env.ramp))
+
+
+def sample_schedule(rng: np.random.Generator, env: Envelope) -> FaultSchedule:
+    ns = int(rng.integers(env.n_sensor[0], env.n_sensor[1] + 1))
+    na = int(rng.integers(env.n_actuator[0], env.n_actuator[1] + 1))
+    return FaultSchedule(sensor=tuple(sample_sensor_fault(rng, env) for _ in range(ns)),
+                         actuator=tuple(sample_actuator_fault(rng, env) for _ in range(na)))
+
+
+def sample_trajectory(rng: np.random.Generator, env: Envelope) -> Trajectory:
+    if rng.random() < env.p_eight:
+        ax = _u(rng, env.eight_scale)
+        return FigureEight(ax=ax, ay=ax / 2.0, y0=0.0, omega=_u(rng, env.eight_omega))
+    R = _u(rng, env.radius)
+    return Circle(radius=R, omega=_u(rng, env.speed) / R)
+
+
+def start_pose(traj: Trajectory) -> tuple[float, float, float]:
+    """The reference's pose at t = 0 (position and tangent heading)."""
+    x, y, dx, dy, _, _ = traj.pva(0.0)
+    return (x, y, math.atan2(dy, dx))
+
+
+def offset_pose(traj: Trajectory, dist: float, angle: float, dheading: float):
+    x, y, th = start_pose(traj)
+    return (x + dist * math.cos(angle), y + dist * math.sin(angle), th + dheading)
+
+
+def sample_pose(rng: np.random.Generator, env: Envelope, traj: Trajectory):
+    return offset_pose(traj, _u(rng, env.pose_offset), _u(rng, (-math.pi, math.pi)),
+                       _u(rng, env.heading_offset))
+
+
+def sample_case(seed: int, index: int, env: Envelope | str):
+    """Case ``index`` of a campaign with ``seed``: (trajectory, pose, schedule, run seed).
+    Each case has its own generator (``default_rng([seed, index])``), so a case does not
+    depend on how the campaign is split over workers."""
+    env = get_envelope(env)
+    rng = np.random.default_rng([int(seed), int(index)])
+    traj = sample_trajectory(rng, env)
+    pose = sample_pose(rng, env, traj)
+    sched = sample_schedule(rng, env)
+    run_seed = int(rng.integers(0, 2**31 - 1))
+    return traj, pose, sched, run_seed

@@ -1,0 +1,68 @@
+"""The numpy batched back end: bit-identical to the executor and to single closed-loop runs."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+
+from firmware_model.controllers import make_controller
+from firmware_model.fixed.executor import compile_program
+from firmware_model.programs.registry import build_program
+from hil.batch import BatchedProgram, _isqrt, run_batch
+from hil.campaign import random_cases
+from hil.runner import run
+
+
+def test_isqrt_is_exact():
+    xs = [0, 1, 2, 3, 4, 15, 16, 17, 2**31 - 1, 2**30, 46340**2, 46340**2 - 1, 46341**2 - 1]
+    rnd = random.Random(0)
+    xs += [rnd.randint(0, 2**31 - 1) for _ in range(20000)]
+    import math
+
+    assert _isqrt(np.array(xs)).tolist() == [math.isqrt(v) for v in xs]
+
+
+@pytest.mark.parametrize("name", ["pid", "smc", "ftc"])
+def test_batched_program_equals_executor_on_random_rows(name):
+    """B instances, each on its own random input sequence (5 % outside the ranges)."""
+    prog = build_program(name)
+    B, steps = 16, 60
+    bat = BatchedProgram(prog, B)
+    exes = [compile_program(prog) for _ in range(B)]
+    rnd = random.Random(hash(name) & 0xFFFF)
+    for _ in range(steps):
+        rows = []
+        for _b in range(B):
+            row = []
+            for n in prog.inputs:
+                if n.is_bool:
+                    row.append(rnd.randint(0, 1))
+                elif rnd.random() < 0.05:
+                    row.append(rnd.randint(-2**31 + 1, 2**31 - 1))
+                else:
+                    row.append(rnd.randint(n.type.lo, n.type.hi))
+            rows.append(row)
+        out = bat.step(np.array(rows, dtype=np.int64).T)
+        for b, exe in enumerate(exes):
+            ref = exe.step(rows[b])
+            got = [int(o[b]) for o in out]
+            assert got == [int(v) for v in ref]
+            assert bat.F[:, b].tolist() == [bool(f) for f in exe.F]
+            assert [int(s[b]) for s in bat.S] == [int(s) for s in exe.S]
+
+
+def test_batched_closed_loop_is_bit_identical_to_single_runs():
+    """100 random stress scenarios (ftc-fixed, 3 s): state and torque traces equal bit for
+    bit, and the metrics."""
+    cases = random_cases(100, 11, "stress", ["ftc-fixed"], duration=3.0)
+    scen = [c.scenario() for c in cases]
+    res = run_batch(scen, "ftc-fixed", [c.seed for c in cases], record=True)
+    ctrl = make_controller("ftc-fixed")
+    for j in range(0, 100, 1):
+        r = run(scen[j], ctrl, seed=cases[j].seed)
+        assert np.array_equal(r.trace.state, res.state[:, j]), j
+        assert np.array_equal(r.trace.tau_cmd, res.tau_cmd[:, j]), j
+        assert r.metrics == res.metrics[j]
+        assert bool(ctrl.saturations()) == bool(res.saturated[j])

@@ -1,0 +1,203 @@
+"""Property-based fault injection on the closed loop (hypothesis; ``-m properties``).
+
+Bounds asserted (docs/campaigns.md), 20 s runs, start within 0.5 m / 0.2 rad of the reference:
+
+* assumption-2 envelope, ftc-fixed: max position error over [10 s, 20 s] <= 0.2 m
+  (``STEADY_BOUND_M``); |tau| <= 40 N m; eta_hat in [0.2, 1] (to 2**-24, the Q format of
+  0.2); no NaN; no overflow bit latched;
+* stress envelope: nothing raises, no NaN, torques within limits, eta_hat in range (ftc-fixed);
+  every identifiable fault (``hil.envelopes.IDENTIFIABLE``) with onset >= 5 s is flagged on
+  its channel within 1 s (ftc, the float reference: ftc-fixed never arms, see
+  ``test_regression_ftc_fixed_never_arms``).
+
+Example counts: bounded in the ``ci``/``dev`` profiles (``examples(n)``), the profile's count
+under ``--hypothesis-profile=discovery``; printed at the end of the run.
+"""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from firmware_model.controllers import make_controller
+from hil import strategies as hs
+from hil.campaign import STEADY_BOUND_M, Case, evaluate
+from hil.envelopes import ENVELOPES, sample_case
+from hil.faults import FaultSchedule, SensorFault
+
+pytestmark = pytest.mark.properties
+
+#: examples run per property in this session (printed by conftest's terminal summary)
+PROPERTY_EXAMPLES: dict[str, int] = {}
+
+
+def examples(n: int):
+    """n examples in ci/dev; the profile's (larger) count in discovery."""
+    d = settings.default.max_examples
+    return settings(max_examples=d if d >= 1000 else n, deadline=None,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+def _count(name):
+    PROPERTY_EXAMPLES[name] = PROPERTY_EXAMPLES.get(name, 0) + 1
+
+
+_CTRL: dict[str, object] = {}
+
+
+def _ctrl(name):
+    if name not in _CTRL:
+        _CTRL[name] = make_controller(name)
+    return _CTRL[name]
+
+
+def _failed(v):
+    return sorted(k for k, x in v.properties.items() if x is False)
+
+
+# -- strategies: coverage and round trip ------------------------------------------------------
+@pytest.mark.parametrize("kind, channel", hs.ALL_SENSOR_PAIRS)
+def test_stress_strategy_covers_every_kind_on_every_channel(kind, channel):
+    s = hs.sensor_faults("stress", kinds=(kind,), channels=(channel,))
+    f = s.example()
+    assert (f.kind, f.channel) == (kind, channel)
+    sched = FaultSchedule(sensor=(f,))
+    for fmt in ("toml", "json"):
+        import json
+        import tomllib
+
+        text = sched.dumps(fmt)
+        data = json.loads(text) if fmt == "json" else tomllib.loads(text)
+        assert FaultSchedule.from_dict(data) == sched
+
+
+@examples(30)
+@given(sched=hs.fault_schedules("stress"))
+def test_fault_schedules_round_trip_and_validate(sched):
+    _count("schedule_round_trip")
+    import tomllib
+
+    assert FaultSchedule.from_dict(tomllib.loads(sched.dumps("toml"))) == sched
+    assert FaultSchedule.from_dict(sched.to_dict()) == sched
+
+
+def test_sampler_and_strategies_share_bounds():
+    """The campaign's seeded sampler draws from the same envelope data."""
+    for env in ENVELOPES.values():
+        for i in range(50):
+            traj, pose, sched, _ = sample_case(7, i, env)
+            for f in sched.sensor:
+                assert f.kind in env.sensor_kinds and env.onset[0] <= f.start <= env.onset[1]
+            for a in sched.actuator:
+                assert env.eta[0] <= a.eta <= env.eta[1]
+                assert env.ramp[0] <= a.ramp <= env.ramp[1]
+
+
+# -- assumption-2 -----------------------------------------------------------------------------
+@examples(20)
+@given(case=hs.cases("assumption-2", controller="ftc-fixed"))
+def test_assumption2_guarantees_hold(case):
+    """Steady error <= 0.2 m over [10, 20] s, torques within limits, eta_hat in [eta_min, 1],
+    no NaN, no fixed-point saturation event."""
+    _count("assumption-2 ftc-fixed")
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert v.error is None, v.error
+    assert not _failed(v), (_failed(v), v.metrics, case.faults)
+    assert v.metrics["max_pos_err_ss_m"] <= STEADY_BOUND_M
+
+
+# -- stress -----------------------------------------------------------------------------------
+@examples(15)
+@given(case=hs.cases("stress", controller="ftc-fixed"))
+def test_stress_nothing_raises_and_limits_hold(case):
+    _count("stress ftc-fixed")
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert v.error is None, v.error
+    for p in ("finite", "torque_limits", "eta_range"):
+        assert v.properties[p] is not False, (p, case.faults)
+
+
+# the eta_hat lower bound at the fixed-point limit: found by the first stress runs
+# (eta_hat = 0.19999998807907104 after an abrupt loss, the Q format of 0.2): see docs
+@example(case=Case(0, "ftc-fixed", {"type": "circle", "radius": 9.0, "omega": 0.1,
+                                    "cx": 0.0, "cy": 0.0, "phase": 0.0},
+                   (9.0, 0.0, 1.5707963267948966),
+                   {"sensor": [{"kind": "bias", "channel": "y", "start": 3.62, "end": 10.801,
+                                "value": -2.8923843570182552}],
+                    "actuator": [{"side": "right", "eta": 0.44, "start": 7.69, "ramp": 2.0}]},
+                   5, 20.0, "stress"))
+@examples(10)
+@given(case=hs.cases("stress", controller="ftc-fixed"))
+def test_stress_eta_hat_stays_in_range(case):
+    _count("stress eta range")
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert v.properties["eta_range"] is not False
+
+
+@st.composite
+def _identifiable_cases(draw):
+    """A stress case plus one identifiable fault with onset in [6, 12] s lasting >= 2 s."""
+    case = draw(hs.cases("stress", controller="ftc"))
+    kind, cls = draw(st.sampled_from((("bias", "pos"), ("bias", "theta"), ("bias", "wheel"),
+                                      ("scale", "wheel"))))
+    ch = draw(st.sampled_from({"pos": ("x", "y"), "theta": ("theta",),
+                               "wheel": ("omega_l", "omega_r")}[cls]))
+    start = draw(st.integers(6000, 12000)) / 1000.0
+    end = start + draw(st.integers(2000, 6000)) / 1000.0
+    sign = draw(st.sampled_from((-1.0, 1.0)))
+    if kind == "bias":
+        mag = draw(st.floats({"pos": 0.5, "theta": 0.2, "wheel": 5.0}[cls],
+                             {"pos": 3.0, "theta": 1.0, "wheel": 10.0}[cls]))
+        f = SensorFault("bias", ch, start, end, value=sign * mag)
+    else:
+        f = SensorFault("scale", ch, start, end, gain=1.0 + sign * draw(st.floats(0.5, 1.0)))
+    # the identifiable fault first; the others of the case only after it was due
+    others = [d for d in case.faults["sensor"] if d["start"] >= end]
+    faults = {"sensor": [FaultSchedule(sensor=(f,)).to_dict()["sensor"][0], *others],
+              "actuator": case.faults["actuator"]}
+    return Case(0, "ftc", case.trajectory, case.initial_pose, faults, case.seed, 20.0,
+                "stress")
+
+
+@examples(15)
+@given(case=_identifiable_cases())
+def test_stress_identifiable_faults_are_flagged_within_1s(case):
+    _count("stress flags ftc")
+    v = evaluate(case, _ctrl("ftc"))
+    assert v.error is None
+    assert v.properties["flagged"] is True, (v.flag_times, case.faults)
+
+
+# -- regressions found by the properties ------------------------------------------------------
+def test_regression_fdi_residual_saturates_on_first_scan_far_from_origin():
+    """Found by the assumption-2 property: the FDI residual (range +-10 m) saturated on the
+    first scan, before the estimate starts, when the vehicle started more than 10 m from the
+    origin. Fixed in firmware_model/programs/ftc.py (the residuals see the estimate until the
+    estimator runs)."""
+    # no faults at all: circle R = 14.55 m, start (14.73, -0.44, 1.54)
+    case = Case(0, "ftc-fixed", {"type": "circle", "radius": 14.554173266933418,
+                                 "omega": 0.041287932875513744, "cx": 0.0, "cy": 0.0,
+                                 "phase": 0.0},
+                (14.73384709707504, -0.43897751440214905, 1.540126906383927),
+                {"sensor": [], "actuator": []}, 1, 3.0, "assumption-2")
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert v.properties["no_saturation"] is True, v.metrics.get("saturations")
+
+
+@pytest.mark.xfail(strict=True, reason="ftc-fixed's residual tests never arm on E1: the "
+                   "torque chatters (scan-to-scan std 26 N m against 0.85 for the float ftc) "
+                   "and touches 0.98 tau_max, which resets calm_scans. Root cause in the "
+                   "reference design: omega_r is the derivative of the heading of the "
+                   "differentiated reference point, a second derivative of its quantisation; "
+                   "the float ftc fed the reference at 2**-13 m (the CAN resolution) chatters "
+                   "at 30 N m and does not arm either (docs/firmware.md). Found by the stress "
+                   "flag property")
+def test_regression_ftc_fixed_never_arms():
+    # E1 geometry, one identifiable fault: a 1 m bias on x from 8 s to 12 s
+    case = Case(0, "ftc-fixed", {"type": "circle", "radius": 10.0, "omega": 0.1, "cx": 0.0,
+                                 "cy": 0.0, "phase": 0.0}, (10.0, 0.0, 1.5707963267948966),
+                {"sensor": [{"kind": "bias", "channel": "x", "start": 8.0, "end": 12.0,
+                             "value": 1.0}], "actuator": []}, 0, 14.0, "stress")
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert v.properties["flagged"] is True, v.flag_times

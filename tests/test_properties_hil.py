@@ -1,0 +1,269 @@
+"""Properties of the CAN HIL harness (``-m properties``).
+
+* decoding any byte string never raises anything but ``MalformedFrame`` and never yields an
+  out-of-range value; the receive path (``Receiver.feed_raw``) never raises at all;
+* a ``RuleBasedStateMachine`` drives the controller node (the PLC: E2E checks, state
+  machines, safe state) with random interleavings of sensor frames, corrupted and replayed
+  frames, silences and acknowledges, and checks the E2E and safe-state invariants each scan;
+* loss of a sensor group ends in the safe state within the loss timeout (+ one scan), the
+  torque is zero after the ramp, and the controller recovers after the acknowledge
+  (closed loop over the virtual bus, ftc-fixed).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
+from test_properties import PROPERTY_EXAMPLES, examples  # noqa: E402,I001 - shared counter
+
+from firmware_model.controllers import make_controller
+from firmware_model.params import DEFAULT
+from hil import strategies as hs
+from hil.can.codec import MalformedFrame, load_codec
+from hil.can.e2e import SMState
+from hil.can.harness import HilConfig, run_hil
+from hil.can.nodes import ACK_KEY, GROUPS, ControllerNode, Mode, Receiver, SafetyConfig
+from hil.scenarios import get_scenario
+
+pytestmark = pytest.mark.properties
+CODEC = load_codec()
+
+
+def _count(name):
+    PROPERTY_EXAMPLES[name] = PROPERTY_EXAMPLES.get(name, 0) + 1
+
+
+# -- decoding ---------------------------------------------------------------------------------
+@examples(400)
+@given(frame=hs.can_frames())
+def test_decode_never_raises_and_never_yields_out_of_range(frame):
+    _count("can decode")
+    fid, data, dlc, ext, rtr = frame
+    try:  # the DLC of the frame is its length (see the regression test for a mismatch)
+        spec, values = CODEC.decode(fid, data, None, is_extended=ext, is_remote=rtr)
+    except MalformedFrame:
+        pass
+    else:
+        for name, lo, hi in spec.ranges:
+            v = values[name]
+            assert math.isfinite(v)
+            assert (lo is None or v >= lo) and (hi is None or v <= hi), (name, v)
+    rx = Receiver(CODEC, periodic=("GNSS_POS", "GNSS_HEAD", "WHEEL_ENC", "REF_POINT"),
+                  sporadic=("SAFE_ACK",))
+    rx.feed_raw(fid, data, 0.0, dlc=dlc, is_extended=ext, is_remote=rtr)
+    assert rx.internal == 0
+    for name, values in rx.end_scan().items():
+        for sig, lo, hi in CODEC.by_name[name].ranges:
+            assert (lo is None or values[sig] >= lo) and (hi is None or values[sig] <= hi)
+
+
+def test_regression_codec_decode_dlc_mismatch_raises_malformed():
+    """Found by the decode property: a DLC that disagrees with len(data) raised cantools'
+    DecodeError; it is a MalformedFrame('wrong_dlc') now."""
+    with pytest.raises(MalformedFrame, match="expected 8 data bytes, got 0"):
+        CODEC.decode(0x080, b"", 8)
+
+
+# -- the stateful test ------------------------------------------------------------------------
+SENSOR_MSGS = ("GNSS_POS", "GNSS_HEAD", "WHEEL_ENC", "REF_POINT")
+T = DEFAULT.timing.controller_period
+
+
+class ControllerNodeMachine(RuleBasedStateMachine):
+    """One scan per rule; frames are fed straight into the node's receiver (no bus)."""
+
+    def __init__(self):
+        super().__init__()
+        _count("stateful steps")
+        self.safety = SafetyConfig()
+        self.node = ControllerNode(load_codec(), make_controller("smc"), DEFAULT, self.safety)
+        self.t = 0.0
+        self.counter = dict.fromkeys((*SENSOR_MSGS, "SAFE_ACK"), 0)
+        self.last_frame: dict[str, bytearray] = {}
+        self.last_good_send: dict[str, float] = {}
+        self.prev_mode = self.node.mode
+        self.acks_seen = 0
+        self.err_hist = {m: [] for m in SENSOR_MSGS}
+        self.good_now: set[str] = set()
+        self.lim = DEFAULT.vehicle.tau_max
+
+    # frames ---------------------------------------------------------------------------
+    def _values(self, name, k):
+        if name == "GNSS_POS":
+            return {"GNSS_X": 8.0 + 0.001 * k, "GNSS_Y": 0.01 * k, "VALID_X": 1, "VALID_Y": 1}
+        if name == "GNSS_HEAD":
+            return {"GNSS_THETA": 1.5708, "VALID_THETA": 1}
+        if name == "WHEEL_ENC":
+            return {"ENC_L": 6, "ENC_R": 7, "VALID_L": 1, "VALID_R": 1}
+        return {"REF_X": 10.0, "REF_Y": 0.1 * k}
+
+    def _send(self, name, data, good):
+        self.node.rx.feed_raw(CODEC.by_name[name].frame_id, data, self.t)
+        if good:
+            self.last_frame[name] = data
+            self.last_good_send[name] = self.t
+            self.good_now.add(name)
+
+    def _fresh_frame(self, name):
+        c = self.counter[name]
+        self.counter[name] = (c + 1) % 15
+        return CODEC.encode(name, self._values(name, int(self.t / T)), counter=c)
+
+    def _scan(self, errors=()):
+        self.prev_mode = self.node.mode
+        self.prev_tau = self.node.tau
+        acks_before = self.node.acks
+        self.node.scan(self.t)
+        self.acked = self.node.acks > acks_before
+        for m in SENSOR_MSGS:  # the SM's window: entries from the scan it left NODATA
+            if self.node.rx.sms[m].state is not SMState.NODATA:
+                self.err_hist[m].append(m in errors)
+        self.t = round(self.t + T, 9)
+        self.scanned_good = self.good_now
+        self.good_now = set()
+
+    # rules ------------------------------------------------------------------------------
+    @rule(groups=st.sets(st.sampled_from(SENSOR_MSGS)), n=st.integers(1, 10))
+    def sensor_frames(self, groups, n):
+        """n scans with fresh frames of the given messages (the others silent)."""
+        for _ in range(n):
+            for m in sorted(groups):
+                self._send(m, self._fresh_frame(m), True)
+            self._scan()
+
+    @rule(n=st.integers(1, 30))
+    def silence(self, n):
+        for _ in range(n):
+            self._scan()
+
+    @rule(msg=st.sampled_from(SENSOR_MSGS), byte=st.integers(0, 7), bit=st.integers(0, 7))
+    def corrupted_frame(self, msg, byte, bit):
+        data = bytearray(self._fresh_frame(msg))
+        data[byte] ^= 1 << bit
+        self._send(msg, data, False)
+        for m in SENSOR_MSGS:
+            if m != msg:
+                self._send(m, self._fresh_frame(m), True)
+        self._scan(errors=(msg,))
+
+    @precondition(lambda self: bool(self.last_frame))
+    @rule(data=st.data())
+    def replayed_frame(self, data):
+        msg = data.draw(st.sampled_from(sorted(self.last_frame)))
+        self._send(msg, bytearray(self.last_frame[msg]), False)
+        self._scan()
+
+    @rule(key_ok=st.booleans(), with_sensors=st.booleans())
+    def acknowledge(self, key_ok, with_sensors):
+        if with_sensors:
+            for m in SENSOR_MSGS:
+                self._send(m, self._fresh_frame(m), True)
+        c = self.counter["SAFE_ACK"]
+        self.counter["SAFE_ACK"] = (c + 1) % 15
+        data = CODEC.encode("SAFE_ACK", {"ACK_REQ": 1, "ACK_KEY": ACK_KEY if key_ok else 1},
+                            counter=c)
+        self.node.rx.feed_raw(CODEC.by_name["SAFE_ACK"].frame_id, data, self.t)
+        self._scan()
+
+    # invariants -------------------------------------------------------------------------
+    @invariant()
+    def torques_finite_and_limited(self):
+        tau = self.node.tau
+        assert all(math.isfinite(v) and abs(v) <= self.lim + 1e-9 for v in tau)
+        assert self.node.rx.internal == 0
+
+    @invariant()
+    def safe_state_is_left_only_by_an_accepted_acknowledge(self):
+        if not hasattr(self, "acked"):
+            return
+        if self.prev_mode in (Mode.SAFE_STOP, Mode.SAFE_STOPPED) and not self.acked:
+            assert self.node.mode in (Mode.SAFE_STOP, Mode.SAFE_STOPPED)
+        if self.acked:
+            # an acknowledge is accepted only with every sensor message fresh in that scan
+            assert set(SENSOR_MSGS) <= self.scanned_good
+            assert self.node.mode == Mode.RUN
+
+    @invariant()
+    def stopped_means_zero_torque_and_the_ramp_never_grows(self):
+        if self.node.mode == Mode.SAFE_STOPPED:
+            assert self.node.tau == (0.0, 0.0)
+        if self.node.mode == Mode.SAFE_STOP and hasattr(self, "prev_tau") \
+                and self.prev_mode == Mode.SAFE_STOP:
+            assert all(abs(a) <= abs(b) + 1e-12 for a, b in zip(self.node.tau, self.prev_tau))
+
+    @invariant()
+    def a_lost_group_means_safe_state(self):
+        """No good frame of a group's message for longer than the loss timeout (after the
+        start-up grace) -> the node is in the safe state (or was never running)."""
+        if not hasattr(self, "acked") or self.node.mode == Mode.INIT:
+            return
+        t_scan = round(self.t - T, 9)
+        lim = self.safety.loss_timeout + 1e-9
+        for _, (names, _) in GROUPS.items():
+            for n in names:
+                last = self.last_good_send.get(n, self.node.t_start)
+                if t_scan - last > lim:
+                    assert self.node.mode in (Mode.SAFE_STOP, Mode.SAFE_STOPPED), \
+                        (n, t_scan, last, Mode.NAMES[self.node.mode])
+
+    @invariant()
+    def e2e_state_machine_bounds_errors(self):
+        cfg = self.safety.sm
+        for m in SENSOR_MSGS:
+            sm = self.node.rx.sms[m]
+            errs = sum(self.err_hist[m][-cfg.window:])
+            if sm.state is SMState.VALID:
+                assert sm.error_count <= cfg.max_error_valid
+                assert errs <= cfg.max_error_valid
+            if sm.state is SMState.NODATA:
+                assert m not in self.last_good_send
+
+
+ControllerNodeMachine.TestCase.settings = examples(25)
+test_controller_node_state_machine = ControllerNodeMachine.TestCase
+
+
+# -- safe state and recovery in the closed loop -----------------------------------------------
+def _silence(messages, on):
+    def hook(nodes):
+        for m in messages:
+            (nodes["plant"].silence.add if on else nodes["plant"].silence.discard)(m)
+    return hook
+
+
+@examples(6)
+@given(group=st.sampled_from(("gnss", "wheels")), t_off=st.integers(150, 250),
+       length=st.integers(15, 80), ack_after=st.integers(5, 40))
+def test_sensor_group_loss_ends_in_safe_state_and_recovers_after_ack(group, t_off, length,
+                                                                    ack_after):
+    """Silence at t_off/100 s for length/100 s, ack ack_after/100 s after the restore:
+    safe stop within 0.1 s + 1 scan, zero torque after the 0.5 s ramp, RUN after the ack,
+    and 3 s later the controller tracks again (error shrinking, torque not stuck at zero)."""
+    _count("safe state + ack")
+    s = SafetyConfig()
+    t0, t1 = t_off / 100.0, (t_off + length) / 100.0
+    t_ack = t1 + ack_after / 100.0
+    msgs = GROUPS[group][0]
+    ev = ((t0, _silence(msgs, True)), (t1, _silence(msgs, False)))
+    res = run_hil(get_scenario("E1"), make_controller("ftc-fixed"), seed=1,
+                  duration=t_ack + 3.0, config=HilConfig(events=ev, acks=(t_ack,)))
+    tr = res.run.trace
+    t, modes = tr.t, tr.modes
+    assert modes.max() >= Mode.SAFE_STOP
+    entry = t[np.argmax(modes >= Mode.SAFE_STOP)]
+    assert t0 + s.loss_timeout - 1e-9 <= entry <= t0 + s.loss_timeout + 0.02
+    after_ramp = (t >= entry + s.ramp_time + 1e-9) & (t < t_ack - 1e-9)
+    assert np.all(tr.tau_cmd[after_ramp] == 0.0)
+    assert np.all(modes[(t >= entry) & (t < t_ack - 1e-9)] >= Mode.SAFE_STOP)
+    assert res.bus["acks"] == 1 and res.bus["internal_errors"] == 0
+    tail = t >= t_ack + 0.1
+    assert np.all(modes[tail] == Mode.RUN)
+    e = np.hypot(tr.state[:, 0] - tr.ref[:, 0], tr.state[:, 1] - tr.ref[:, 1])
+    k_ack = int(np.argmax(t >= t_ack))
+    assert np.abs(tr.tau_cmd[tail]).max() > 1.0
+    assert e[-1] < max(0.5, e[k_ack]), (e[k_ack], e[-1])
