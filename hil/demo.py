@@ -192,21 +192,10 @@ def hil_job(controller: str, scenario: str, params, gains_path: str | None,
 def _record_rows(params, gainset, scenario: str, cycles: int, seed: int):
     """The process-image inputs of the first ``cycles`` scans of the closed-loop ftc-fixed
     run (as ``hil.vectors.closed_loop_input_rows``, with an explicit gain set)."""
-    from hil.runner import run
-    from hil.scenarios import resolve_scenario
+    from hil.vectors import record_input_rows
 
     ctrl = make_hil_controller("ftc-fixed", params, gainset)
-    rows: list[list[int]] = []
-    step = ctrl.exe.step
-
-    def recording_step(inputs):
-        rows.append([int(v) for v in inputs])
-        return step(inputs)
-
-    ctrl.exe.step = recording_step
-    T = params.timing.controller_period
-    run(resolve_scenario(scenario), ctrl, seed=seed, params=params, duration=(cycles - 1) * T)
-    return ctrl.program, rows[:cycles]
+    return ctrl.program, record_input_rows(ctrl, cycles, scenario, seed, params)
 
 
 def generate_code(params, gainset, out: Path, scenario: str, cycles: int, seed: int) -> dict:

@@ -14,16 +14,23 @@ from firmware_model.programs.registry import make_fixed_controller
 from hil.runner import run
 from hil.scenarios import resolve_scenario
 
-__all__ = ["closed_loop_input_rows", "e3_input_rows"]
+__all__ = ["closed_loop_input_rows", "e3_input_rows", "record_input_rows"]
 
 
 def closed_loop_input_rows(controller: str, cycles: int, scenario: str = "E3", seed: int = 0,
                            params: Params = DEFAULT) -> list[list[int]]:
     """The process-image input rows of the first ``cycles`` scans of a closed-loop run of
     ``<controller>-fixed`` on ``scenario``."""
+    return record_input_rows(make_fixed_controller(controller, params), cycles, scenario,
+                             seed, params)
+
+
+def record_input_rows(ctrl, cycles: int, scenario: str = "E3", seed: int = 0,
+                      params: Params = DEFAULT) -> list[list[int]]:
+    """The process-image rows a fixed-point controller ``ctrl`` (a ``FixedPointController``)
+    sees in the first ``cycles`` scans of a closed-loop run of ``scenario``."""
     if cycles < 1:
         raise ValueError(f"cycles must be >= 1, got {cycles}")
-    ctrl = make_fixed_controller(controller, params)
     rows: list[list[int]] = []
     step = ctrl.exe.step
 
