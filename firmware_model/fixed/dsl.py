@@ -66,7 +66,6 @@ SPLIT_MIN_SHIFT = 8
 #: Constants keep up to this many fraction bits (they are re-quantised where they are used).
 MAX_CONST_FRAC = 60
 
-_REL = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "=", "ne": "<>"}
 
 
 def _attr_key(attrs) -> tuple:
@@ -85,10 +84,6 @@ def _rq(x: float, frac: int) -> int:
     """Round a real to the nearest raw integer at ``frac`` (ties away from zero)."""
     v = x * 2.0**frac
     return int(math.copysign(math.floor(abs(v) + 0.5), v))
-
-
-def _isqrt(n: int) -> int:
-    return math.isqrt(n)
 
 
 def _lsb(q: int) -> float:
@@ -684,7 +679,7 @@ class ProgramBuilder:
         q = min((qa + m_max) // 2, frac_for(math.sqrt(a.real_range[1]) or 1.0))
         pre = 2 * q - qa
         self._check_shift(pre, "sqrt")
-        lo, hi = _isqrt(scale(n.type.lo, pre)), _isqrt(scale(n.type.hi, pre))
+        lo, hi = math.isqrt(scale(n.type.lo, pre)), math.isqrt(scale(n.type.hi, pre))
         d = n.err + (_lsb(qa + pre) if pre < 0 else 0.0)
         rlo = a.real_range[0]
         e = math.sqrt(d) if rlo <= 0 else min(math.sqrt(d), d / (2.0 * math.sqrt(rlo)))

@@ -9,7 +9,6 @@ S7-1200 fixed-point program) and ``<name>-real`` (the same program in REAL).
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 
 from firmware_model.fixed.ir import Program
@@ -76,7 +75,3 @@ def make_fixed_controller(name: str, params: Params = DEFAULT, gains=None,
     ctrl.name = f"{name}-fixed" if mode == "fixed" else f"{name}-real"
     ctrl.gain_source = "tuned_gains.json"
     return ctrl
-
-
-def _replace(gains, **kw):
-    return dataclasses.replace(gains, **kw)
