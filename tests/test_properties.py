@@ -156,15 +156,16 @@ def _identifiable_cases(draw):
     others = [d for d in case.faults["sensor"] if d["start"] >= end]
     faults = {"sensor": [FaultSchedule(sensor=(f,)).to_dict()["sensor"][0], *others],
               "actuator": case.faults["actuator"]}
-    return Case(0, "ftc", case.trajectory, case.initial_pose, faults, case.seed, 20.0,
+    return Case(0, "ftc-fixed", case.trajectory, case.initial_pose, faults, case.seed, 20.0,
                 "stress")
 
 
 @examples(15)
 @given(case=_identifiable_cases())
 def test_stress_identifiable_faults_are_flagged_within_1s(case):
-    _count("stress flags ftc")
-    v = evaluate(case, _ctrl("ftc"))
+    """The PLC program (ftc-fixed) flags every identifiable fault within 1 s."""
+    _count("stress flags ftc-fixed")
+    v = evaluate(case, _ctrl("ftc-fixed"))
     assert v.error is None
     assert v.properties["flagged"] is True, (v.flag_times, case.faults)
 
@@ -185,15 +186,11 @@ def test_regression_fdi_residual_saturates_on_first_scan_far_from_origin():
     assert v.properties["no_saturation"] is True, v.metrics.get("saturations")
 
 
-@pytest.mark.xfail(strict=True, reason="ftc-fixed's residual tests never arm on E1: the "
-                   "torque chatters (scan-to-scan std 26 N m against 0.85 for the float ftc) "
-                   "and touches 0.98 tau_max, which resets calm_scans. Root cause in the "
-                   "reference design: omega_r is the derivative of the heading of the "
-                   "differentiated reference point, a second derivative of its quantisation; "
-                   "the float ftc fed the reference at 2**-13 m (the CAN resolution) chatters "
-                   "at 30 N m and does not arm either (docs/firmware.md). Found by the stress "
-                   "flag property")
 def test_regression_ftc_fixed_never_arms():
+    """Found by the stress flag property: ftc-fixed's residual tests never armed on E1 (its
+    torque chatters, from the second derivative of the quantised reference point, and touched
+    0.98 tau_max, which reset the arming). Fixed: arming judges the low-passed |torque|
+    (FTCGains.arm_torque_filter); the chatter itself is still open (docs/firmware.md)."""
     # E1 geometry, one identifiable fault: a 1 m bias on x from 8 s to 12 s
     case = Case(0, "ftc-fixed", {"type": "circle", "radius": 10.0, "omega": 0.1, "cx": 0.0,
                                  "cy": 0.0, "phase": 0.0}, (10.0, 0.0, 1.5707963267948966),

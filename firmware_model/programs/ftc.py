@@ -19,7 +19,7 @@ its declared range (a saturation site; none fires in E1-E4).
 
 from __future__ import annotations
 
-from firmware_model.fixed.dsl import ProgramBuilder, as_bool_int, minimum, select
+from firmware_model.fixed.dsl import ProgramBuilder, as_bool_int, limit, minimum, select
 from firmware_model.fixed.mathlib import hypot
 from firmware_model.fixed.targets import S7_1200
 from firmware_model.programs.efficiency import efficiency_block
@@ -137,8 +137,14 @@ def build(params, gains, target=S7_1200, gainset=None):
             dist = hypot((x_law[0] - io.ref_x).clamp(-20.0, 20.0),
                          (x_law[1] - io.ref_y).clamp(-20.0, 20.0))
             ulim = p.const(0.98 * lim)
-            calm = (dist < p.const(gains.arm_error)) & (abs(tau_l) < ulim) & \
-                (abs(tau_r) < ulim)
+            a_f = T / (gains.arm_torque_filter + T)
+            u_f = []
+            for side, tau in (("L", tau_l), ("R", tau_r)):
+                st = p.state(f"arm_torque_{side}", 0.0, lim, doc="low-passed |torque|")
+                nxt_f = limit(0.0, st + (abs(tau) - st) * p.const(a_f), lim)
+                st.next(nxt_f)
+                u_f.append(nxt_f)
+            calm = (dist < p.const(gains.arm_error)) & (u_f[0] < ulim) & (u_f[1] < ulim)
             nxt = select(calm, minimum(calm_n + p.const(1.0, frac=0), float(n_arm)),
                          p.const(0.0, frac=0))
             calm_n.next(nxt)

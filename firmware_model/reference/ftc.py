@@ -59,6 +59,11 @@ class FTCGains(TrackingGains):
     #: dynamics and the track slip is large, which the tests would read as sensor faults.
     arm_error: float = 0.5
     arm_time: float = 2.0
+    #: "No motor at its torque limit" is judged on each |torque| low-passed with this time
+    #: constant [s], so that a command that chatters (it does when the reference point
+    #: arrives quantised, as over CAN: docs/firmware.md) but is not at its limit on average
+    #: still lets the tests arm.
+    arm_torque_filter: float = 0.2
 
 
 @dataclass
@@ -113,6 +118,7 @@ class FTC(Controller):
         self.inputs.reset()
         self.armed = False
         self._calm = 0.0
+        self._u_f = [0.0, 0.0]
         self.restarts = 0
 
     def _flag(self, i: int) -> None:
@@ -163,8 +169,11 @@ class FTC(Controller):
     def _update_arming(self, x, ref: Reference, u) -> None:
         g = self.gains
         lim = 0.98 * self.params.vehicle.tau_max
+        a = self.period / (g.arm_torque_filter + self.period)
+        for i in (0, 1):
+            self._u_f[i] += a * (abs(u[i]) - self._u_f[i])
         calm = (math.hypot(x[0] - ref.x, x[1] - ref.y) < g.arm_error
-                and abs(u[0]) < lim and abs(u[1]) < lim)
+                and self._u_f[0] < lim and self._u_f[1] < lim)
         self._calm = self._calm + self.period if calm else 0.0
         if not self.armed and self._calm >= g.arm_time:
             self.armed = True
