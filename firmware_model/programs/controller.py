@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from firmware_model.fixed.executor import compile_program
 from firmware_model.fixed.ir import Program
 from firmware_model.fixed.targets import S7_1200, Target
@@ -68,9 +70,19 @@ class FixedPointController(Controller):
                 for n in self.exe.flagged_sites()]
 
     def estimates(self):
+        """The DIAG_* outputs by name (``x_hat_0`` ...), and the indexed ones also grouped as
+        arrays (``x_hat``, ``eta_hat``, ``d_hat``) as the float controllers report them."""
         out = {}
+        groups: dict[str, list[float]] = {}
         for name, k in self._outputs.items():
             if name.startswith("DIAG_"):
-                out[name[5:].lower()] = self.exe.output_real(k)
+                key = name[5:].lower()
+                v = self.exe.output_real(k)
+                out[key] = v
+                base, _, idx = key.rpartition("_")
+                if base and idx.isdigit():
+                    groups.setdefault(base, []).append(v)
+        for base, vals in groups.items():
+            out[base] = np.array(vals)
         out["overflow"] = float(any(self.exe.F))
         return out
