@@ -51,7 +51,8 @@ from firmware_model.reference.common import ReferenceEstimator
 
 __all__ = ["POS_ERR", "REF_SPEED", "REF_ACCEL", "REF_YAW_RATE", "REF_STEP", "Latched",
            "RefKinematics", "input_latch_block", "ref_estimator_block", "ref_kinematics",
-           "body_speeds", "body_errors", "kanayama", "allocate", "torque_output", "fine_mul",
+           "body_speeds", "body_errors", "kanayama", "allocate", "allocation_block",
+           "torque_output", "fine_mul",
            "gains_hash"]
 
 SRC_COMMON = "firmware_model/reference/common.py"
@@ -315,6 +316,16 @@ def allocate(p: ProgramBuilder, params: Params, force: Sig, yaw: Sig):
     at_limit = (abs(raw_l) >= p.const(lim)) | (abs(raw_r) >= p.const(lim))
     return torque_output(raw_l, lim), torque_output(raw_r, lim), at_limit
 
+
+def allocation_block(p: ProgramBuilder, params: Params, force: Sig, yaw: Sig, run: Sig):
+    """The "Allocation" FUNCTION_BLOCK of the baselines: ``allocate``, then zero torque until
+    the controller runs. Returns (tau_L, tau_R, at_limit)."""
+    with p.block("Allocation", doc="force and yaw torque to the motor torques, limited",
+                 source="firmware_model/reference/common.py (allocate)",
+                 equations="MODEL.md §2 (drive coefficients)"):
+        tau_l, tau_r, at_limit = allocate(p, params, force, yaw)
+        zero = p.const(0.0)
+        return select(run, tau_l, zero), select(run, tau_r, zero), at_limit
 
 def torque_output(tau: Sig, lim: float) -> Sig:
     """LIMIT(-lim, tau, lim) in the output format (Q16 N m, ``process_image``)."""

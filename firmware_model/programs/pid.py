@@ -30,7 +30,7 @@ from firmware_model.fixed.mathlib import atan2, sin_cos, wrap
 from firmware_model.fixed.targets import S7_1200
 from firmware_model.programs.common import (
     POS_ERR,
-    allocate,
+    allocation_block,
     body_speeds,
     fine_mul,
     gains_hash,
@@ -98,13 +98,7 @@ def build(params, gains, target=S7_1200):
         force = (ev * p.const(veh.M * g.kv) + int_v * p.const(veh.M * g.kvi)).named("force")
         yaw = (ew * p.const(veh.I * g.kw) + int_w * p.const(veh.I * g.kwi)).named("yaw_torque")
 
-    with p.block("Allocation", doc="force and yaw torque to the motor torques, limited",
-                 source="firmware_model/reference/common.py (allocate)",
-                 equations="MODEL.md §2 (drive coefficients)"):
-        tau_l, tau_r, at_limit = allocate(p, params, force, yaw)
-        zero = p.const(0.0)
-        tau_l = select(run, tau_l, zero)
-        tau_r = select(run, tau_r, zero)
+    tau_l, tau_r, at_limit = allocation_block(p, params, force, yaw, run)
 
     with p.block("AntiWindup", doc="conditional integration: the speed integrators stop "
                  "while a motor is at its torque limit, the position integrators also while "

@@ -25,7 +25,7 @@ import math
 from firmware_model.fixed.dsl import ProgramBuilder, as_bool_int, divide, limit, select
 from firmware_model.fixed.targets import S7_1200
 from firmware_model.programs.common import (
-    allocate,
+    allocation_block,
     body_errors,
     body_speeds,
     gains_hash,
@@ -62,13 +62,7 @@ def build(params, gains, target=S7_1200):
 
     force, yaw = _sliding_mode(p, params, g, y, ref, v_d, w_d)
 
-    with p.block("Allocation", doc="force and yaw torque to the motor torques, limited",
-                 source="firmware_model/reference/common.py (allocate)",
-                 equations="MODEL.md §2 (drive coefficients)"):
-        tau_l, tau_r, _ = allocate(p, params, force, yaw)
-        zero = p.const(0.0)
-        tau_l = select(run, tau_l, zero)
-        tau_r = select(run, tau_r, zero)
+    tau_l, tau_r, _ = allocation_block(p, params, force, yaw, run)
 
     p.output("TAU_L", tau_l, doc="left motor torque [N m], Q16")
     p.output("TAU_R", tau_r, doc="right motor torque [N m], Q16")
