@@ -24,11 +24,8 @@ settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHES
 def pytest_terminal_summary(terminalreporter):
     import sys
 
-    counts = {}
-    for name, mod in list(sys.modules.items()):
-        c = getattr(mod, "PROPERTY_EXAMPLES", None)
-        if isinstance(c, dict) and name.startswith("test_properties"):
-            counts.update(c)
+    mod = sys.modules.get("property_budget")
+    counts = dict(getattr(mod, "PROPERTY_EXAMPLES", {}))
     if counts:
         terminalreporter.write_sep("-", "property examples run")
         for k in sorted(counts):

@@ -11,11 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from property_budget import count, examples  # noqa: E402,I001
 from test_codegen_programs import all_ops_program, atan_program, lint_program, small_program  # noqa: E402,I001
 
 from codegen.dialects import emit_iec  # noqa: E402
@@ -195,9 +196,11 @@ def _row_strategy(prog):
 _DEMO = all_ops_program()
 
 
-@settings(max_examples=40, deadline=None)
+@pytest.mark.properties
+@examples(40)
 @given(rows=st.lists(_row_strategy(_DEMO), min_size=1, max_size=8))
 def test_all_ops_hypothesis(small_pairs, rows):
+    count("executor == ST, every op")
     for name in ("demo", "lint", "real"):
         pair = small_pairs[name]
         pair.reset()
@@ -259,10 +262,14 @@ def test_controller_testbench_detects_a_wrong_expectation(controller):
     assert c.st.get(inst, "FirstMismatch") == 0
 
 
-@settings(max_examples=15, deadline=None)
+@pytest.mark.properties
+@examples(15)
 @given(data=st.data())
 def test_controller_hypothesis_inputs(controller, data):
+    """For any input inside the declared ranges, the fixed-point executor equals the ST
+    interpreter's run of the generated code, bit for bit (outputs and the overflow bit)."""
     c = controller
+    count(f"executor == ST, {c.name}")
     em = IrEmitter(c.prog)
     ins, outs = em.io()
     step = c.st.runner(em.pnames["(top)"], [n for n, _ in ins], [n for n, _ in outs] +

@@ -17,8 +17,9 @@ under ``--hypothesis-profile=discovery``; printed at the end of the run.
 from __future__ import annotations
 
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import example, given
 from hypothesis import strategies as st
+from property_budget import count, examples  # noqa: E402,I001 - tests/ is on sys.path
 
 from firmware_model.controllers import make_controller
 from hil import strategies as hs
@@ -28,19 +29,7 @@ from hil.faults import FaultSchedule, SensorFault
 
 pytestmark = pytest.mark.properties
 
-#: examples run per property in this session (printed by conftest's terminal summary)
-PROPERTY_EXAMPLES: dict[str, int] = {}
-
-
-def examples(n: int):
-    """n examples in ci/dev; the profile's (larger) count in discovery."""
-    d = settings.default.max_examples
-    return settings(max_examples=d if d >= 1000 else n, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-
-
-def _count(name):
-    PROPERTY_EXAMPLES[name] = PROPERTY_EXAMPLES.get(name, 0) + 1
+_count = count
 
 
 _CTRL: dict[str, object] = {}

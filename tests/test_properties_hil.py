@@ -19,7 +19,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
-from test_properties import PROPERTY_EXAMPLES, examples  # noqa: E402,I001 - shared counter
+from property_budget import count, examples  # noqa: E402,I001 - tests/ is on sys.path
 
 from firmware_model.controllers import make_controller
 from firmware_model.params import DEFAULT
@@ -34,8 +34,7 @@ pytestmark = pytest.mark.properties
 CODEC = load_codec()
 
 
-def _count(name):
-    PROPERTY_EXAMPLES[name] = PROPERTY_EXAMPLES.get(name, 0) + 1
+_count = count
 
 
 # -- decoding ---------------------------------------------------------------------------------
