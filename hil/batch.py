@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from firmware_model.fixed.ir import Node, Op, Program
+from firmware_model.fixed.ir import Node, Op, Program, known_sign, scale
 from firmware_model.interface import Reference
 from firmware_model.params import DEFAULT, Params
 from hil.metrics import settling_time
@@ -35,6 +35,15 @@ def _v(n: Node) -> str:
     return f"v{n.id}"
 
 
+def _trunc_shift(x: str, k: int, sign: int) -> str:
+    """``trunc(x / 2**k)`` over an int64 array (``ir.scale(x, -k)``)."""
+    if sign > 0:
+        return f"({x} >> {k})"
+    if sign < 0:
+        return f"(-((-{x}) >> {k}))"
+    return f"(({x} + (({x} >> 63) & {(1 << k) - 1})) >> {k})"
+
+
 class _NpEmitter:
     def __init__(self, prog: Program):
         self.p = prog
@@ -44,6 +53,12 @@ class _NpEmitter:
         self.lines.append("    " + s)
 
     def scaled(self, n: Node, q: int) -> str:
+        """Node n brought to frac q (``ir.scale``): constants as exact literals, a known sign
+        (``ir.known_sign``) as a plain arithmetic shift, else the two's-complement form of
+        truncation toward zero, ``(x + ((x >> 63) & (2**k - 1))) >> k``."""
+        if n.op is Op.CONST and not n.is_bool:
+            v = scale(n.attrs["value"], q - n.type.frac)
+            return str(v) if v >= 0 else f"({v})"
         name = _v(n)
         if n.is_bool:
             return name
@@ -52,12 +67,11 @@ class _NpEmitter:
             return name
         if d > 0:
             return f"({name} * {1 << d})"
-        k = -d
-        return f"(({name} + (({name} >> 63) & {(1 << k) - 1})) >> {k})"
+        return _trunc_shift(name, -d, known_sign(n.type))
 
     def site(self, n: Node, v: str, lo, hi) -> None:
         self.emit(f"F[{n.site}] |= ({v} > {hi}) | ({v} < {lo})")
-        self.emit(f"{v} = _clip({v}, {lo}, {hi})")
+        self.emit(f"{v} = _min(_max({v}, {lo}), {hi})")
 
     def node(self, n: Node) -> None:
         op = n.op
@@ -66,8 +80,7 @@ class _NpEmitter:
         a = n.args
         if op is Op.CONST:
             val = n.attrs["value"]
-            self.emit(f"{v} = {'_TRUE' if val else '_FALSE'}" if n.is_bool else
-                      f"{v} = _i64({val})")
+            self.emit(f"{v} = {'_TRUE' if val else '_FALSE'}" if n.is_bool else f"{v} = {val}")
         elif op is Op.INPUT:
             k = self.p.inputs.index(n)
             self.emit(f"{v} = I[{k}] != 0" if n.is_bool else f"{v} = I[{k}]")
@@ -87,7 +100,8 @@ class _NpEmitter:
             post = n.attrs["post"]
             if post:
                 self.emit(f"t = {x} * {y}")
-                self.emit(f"{v} = (t + ((t >> 63) & {(1 << post) - 1})) >> {post}")
+                sign = known_sign(a[0].type) * known_sign(a[1].type)
+                self.emit(f"{v} = {_trunc_shift('t', post, sign)}")
             else:
                 self.emit(f"{v} = {x} * {y}")
         elif op is Op.DIV:
@@ -103,7 +117,7 @@ class _NpEmitter:
             self.emit(f"{v} = {f}({self.scaled(a[0], q)}, {self.scaled(a[1], q)})")
         elif op is Op.LIMIT:
             lo, hi = n.attrs["bounds"]
-            self.emit(f"{v} = _clip({self.scaled(a[0], q)}, {lo}, {hi})")
+            self.emit(f"{v} = _min(_max({self.scaled(a[0], q)}, {lo}), {hi})")
         elif op is Op.SEL:
             self.emit(f"{v} = _where({_v(a[0])}, {self.scaled(a[2], q)}, "
                       f"{self.scaled(a[1], q)})")
@@ -173,8 +187,8 @@ class BatchedProgram:
         self.F = np.zeros((len(prog.sites), B), dtype=bool)
         self.O: list = [None] * len(prog.outputs)
         env = {
-            "S": self.S, "F": self.F, "O": self.O, "_i64": np.int64, "_int64": np.int64,
-            "_TRUE": np.True_, "_FALSE": np.False_, "_clip": np.clip, "_abs": np.abs,
+            "S": self.S, "F": self.F, "O": self.O, "_int64": np.int64,
+            "_TRUE": np.True_, "_FALSE": np.False_, "_abs": np.abs,
             "_where": np.where, "_min": np.minimum, "_max": np.maximum, "_and": np.logical_and,
             "_or": np.logical_or, "_not": np.logical_not, "_asarr": np.asarray,
             "_isqrt": _isqrt, "_bc": lambda x, _B=B: np.broadcast_to(x, (_B,)).copy()
@@ -237,6 +251,14 @@ class BatchedFixedController:
 
     def saturated(self) -> np.ndarray:
         return self.exe.F.any(axis=0)
+
+    def saturations(self) -> list[list[str]]:
+        """Per instance, the names of the latched sites (``FixedPointController.saturations``)."""
+        from firmware_model.programs.controller import site_label
+
+        F = self.exe.F
+        return [[site_label(n) for n in self.program.sites if F[n.site, j]]
+                for j in range(self.exe.size)]
 
 
 # -- the batched plant (bit-identical to hil.plant.Plant) ------------------------------------
@@ -310,17 +332,26 @@ class BatchedPlant:
 
 
 class BatchResult:
-    def __init__(self, t, state, tau_cmd, e, eh, metrics, saturated):
+    """What ``run_batch`` returns: the time grid, the errors (N, B), the traces if recorded,
+    per scenario the metrics, whether a saturation bit latched and the sites' names (as
+    ``FixedPointController.saturations``)."""
+
+    def __init__(self, t, state, tau_cmd, e, eh, metrics, saturated, saturations):
         self.t, self.state, self.tau_cmd, self.e, self.eh = t, state, tau_cmd, e, eh
         self.metrics = metrics
         self.saturated = saturated
+        self.saturations = saturations
 
 
 def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
-              duration: float | None = None, record: bool = False) -> BatchResult:
+              duration: float | None = None, record: bool = False,
+              observer=None) -> BatchResult:
     """``hil.runner.run`` for every scenario at once (a fixed-point controller). With
     ``record``: the full state and torque traces (N, B, .); always the position and heading
-    errors (N, B) and each scenario's metrics (as ``hil.metrics.tracking_metrics``)."""
+    errors (N, B) and each scenario's metrics (as ``hil.metrics.tracking_metrics``).
+    ``observer(k, ctrl, u, x)``, if given, is called after each scan with the step index, the
+    :class:`BatchedFixedController` (its outputs), the torque commands (B, 2) and the plant
+    state of that scan (B, 8): reductions over a long run without recording the traces."""
     from hil.runner import steady_window
     from hil.sensors import SensorSuite
 
@@ -364,6 +395,8 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
         if record:
             state[k] = rows
             tau[k] = u
+        if observer is not None:
+            observer(k, ctrl, u, rows)
         eta = np.array([f.eta(tk) for f in faults])
         uL = np.where(np.isnan(u[:, 0]), 0.0, u[:, 0])
         uR = np.where(np.isnan(u[:, 1]), 0.0, u[:, 1])
@@ -383,4 +416,4 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
             "settling_time_s": settling_time(t, ej),
             "max_pos_err_m": float(np.max(ej)),
             "window_s": list(w)})
-    return BatchResult(t, state, tau, e, eh, metrics, ctrl.saturated())
+    return BatchResult(t, state, tau, e, eh, metrics, ctrl.saturated(), ctrl.saturations())

@@ -259,12 +259,31 @@ def _chunks(cases, size):
     return [cases[i:i + size] for i in range(0, len(cases), size)]
 
 
+def _evaluate_batched_chunk(cases: list[Case]) -> list[Verdict]:
+    from hil.campaign_batch import evaluate_batched
+
+    return evaluate_batched(cases)
+
+
 def run_campaign(cases: list[Case], workers: int = 1, executor: str = "local",
                  scheduler: str | None = None, progress=None, chunk: int = 4,
-                 client=None) -> list[Verdict]:
+                 client=None, batch_size: int | None = None) -> list[Verdict]:
     """Evaluate every case; ``progress(done, total)`` after each chunk. Results are sorted by
-    case index whatever the split."""
-    chunks = _chunks(cases, max(1, chunk))
+    case index whatever the split.
+
+    ``executor``: ``local`` (one case at a time, in ``workers`` processes), ``dask`` (chunks
+    on a Dask cluster) or ``batched`` (``hil.campaign_batch``: fixed-point cases in lockstep
+    batches of up to ``batch_size``, split over ``workers`` processes)."""
+    if executor == "batched":
+        from hil.campaign_batch import BATCH_SIZE, evaluate_batched
+
+        size = batch_size or BATCH_SIZE
+        if workers <= 1:
+            return evaluate_batched(cases, size, progress)
+        per = min(size, -(-len(cases) // workers))
+        chunks, executor = _chunks(cases, max(1, per)), "local-batched"
+    else:
+        chunks = _chunks(cases, max(1, chunk))
     results: list[Verdict] = []
     done = 0
 
@@ -300,21 +319,22 @@ def run_campaign(cases: list[Case], workers: int = 1, executor: str = "local",
                 own.close()
                 if cluster is not None and not scheduler:
                     cluster.close()
-    elif executor == "local":
+    elif executor in ("local", "local-batched"):
+        job = _evaluate_chunk if executor == "local" else _evaluate_batched_chunk
         if workers <= 1:
             for ch in chunks:
-                tick(_evaluate_chunk(ch))
+                tick(job(ch))
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                futs = [pool.submit(_evaluate_chunk, ch) for ch in chunks]
+                futs = [pool.submit(job, ch) for ch in chunks]
                 for fut in as_completed(futs):
                     tick(fut.result())
     else:
-        raise ValueError(f"executor must be 'local' or 'dask', got {executor!r}")
+        raise ValueError(f"executor must be 'local', 'dask' or 'batched', got {executor!r}")
     results.sort(key=lambda v: v.case.index)
     return results
 

@@ -24,7 +24,12 @@ def add_parser(sub) -> None:
     c.add_argument("--scenario", default="E1", help="base scenario of --faults")
     c.add_argument("--duration", type=float, default=None, help="run length [s]")
     c.add_argument("--workers", type=int, default=1)
-    c.add_argument("--executor", default="local", choices=("local", "dask"))
+    c.add_argument("--executor", default="local", choices=("local", "dask", "batched"),
+                   help="local: one case at a time per worker process; dask: a Dask "
+                   "cluster; batched: fixed-point cases in lockstep numpy batches "
+                   "(bit-identical results, several times faster)")
+    c.add_argument("--batch-size", type=int, default=None,
+                   help="scenarios per batch with --executor batched (default 1000)")
     c.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
     c.add_argument("--out", default=None, help="directory for summary, worst cases, plots")
     c.add_argument("--worst", type=int, default=5)
@@ -54,14 +59,16 @@ def run(args) -> int:
         cases = random_cases(args.random, args.seed, args.envelope, ctrls, args.duration)
     t0 = time.perf_counter()
     if args.json:
-        verdicts = run_campaign(cases, args.workers, args.executor, args.scheduler)
+        verdicts = run_campaign(cases, args.workers, args.executor, args.scheduler,
+                                batch_size=args.batch_size)
     else:
         from rich.progress import Progress
 
         with Progress(transient=False) as prog:
             task = prog.add_task(f"{len(cases)} cases", total=len(cases))
             verdicts = run_campaign(cases, args.workers, args.executor, args.scheduler,
-                                    progress=lambda d, n: prog.update(task, completed=d))
+                                    progress=lambda d, n: prog.update(task, completed=d),
+                                    batch_size=args.batch_size)
     wall = time.perf_counter() - t0
     summary = summarise(verdicts, args.worst)
     extra = {"wall_time_s": round(wall, 3), "envelope": args.envelope, "seed": args.seed}

@@ -23,6 +23,18 @@ def test_same_summary_whatever_the_worker_count():
     assert a == b and a["cases"] == 8
 
 
+def test_batched_executor_gives_the_same_verdicts():
+    """--executor batched (lockstep numpy batches, two of them, in two worker processes)
+    against one case at a time: the same verdicts, flag times and metrics, on runs long enough
+    for the stress faults (onsets 5-10 s) to act; pid has no fixed-point program and goes one
+    by one in both. (Small batches are slower than single runs: numpy's per-call overhead.)"""
+    cases = random_cases(4, 8, "stress", ["ftc-fixed", "pid"], duration=7.0)
+    one = [v.to_dict() for v in run_campaign(cases)]
+    assert [v.to_dict() for v in run_campaign(cases, executor="batched", workers=2,
+                                              batch_size=2)] == one
+    assert any(v["flag_times"].get("armed") for v in one)
+
+
 def test_dask_local_cluster_gives_the_same_summary():
     distributed = pytest.importorskip("dask.distributed",
                                       reason="dask[distributed] (the optional extra) not "

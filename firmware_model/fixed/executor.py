@@ -28,7 +28,7 @@ import os
 import struct
 from pathlib import Path
 
-from firmware_model.fixed.ir import Node, Op, Program, scale
+from firmware_model.fixed.ir import Node, Op, Program, known_sign, scale
 
 __all__ = ["CompiledProgram", "compile_program", "python_source", "MODES"]
 
@@ -39,6 +39,16 @@ _PYREL = {"lt": "<", "le": "<=", "gt": ">", "ge": ">=", "eq": "==", "ne": "!="}
 
 def _v(n: Node) -> str:
     return f"v{n.id}"
+
+
+def _trunc_shift(x: str, k: int, sign: int) -> str:
+    """``trunc(x / 2**k)`` (``ir.scale(x, -k)``) for a value of known sign (``ir.known_sign``):
+    an arithmetic shift where the sign makes it the same integer, else the two-way form."""
+    if sign > 0:
+        return f"({x} >> {k})"
+    if sign < 0:
+        return f"(-((-{x}) >> {k}))"
+    return f"({x} >> {k} if {x} >= 0 else -((-{x}) >> {k}))"
 
 
 class _Emitter:
@@ -72,8 +82,7 @@ class _Emitter:
             return name
         if d > 0:
             return f"({name} * {1 << d})"
-        D = 1 << -d
-        return f"({name} // {D} if {name} >= 0 else -(-{name} // {D}))"
+        return _trunc_shift(name, -d, known_sign(n.type))
 
     def r32(self, expr: str) -> str:
         return f"_r32({expr})" if self.mode == "real32" else expr
@@ -140,8 +149,8 @@ class _Emitter:
                     t = f"t{self.tmp}"
                     self.tmp += 1
                     self.emit(f"{t} = {x} * {y}")
-                    D = 1 << post
-                    self.emit(f"{v} = {t} // {D} if {t} >= 0 else -(-{t} // {D})")
+                    sign = known_sign(a[0].type) * known_sign(a[1].type)
+                    self.emit(f"{v} = {_trunc_shift(t, post, sign)}")
                 else:
                     self.emit(f"{v} = {x} * {y}")
             else:

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "DINT_MAX", "MAX_SHIFT", "QType", "BOOL", "Op", "Node", "State", "Table", "Block", "Program",
-    "trunc_div", "scale", "frac_for", "isqrt_plc", "ISQRT_NEWTON_STEPS",
+    "trunc_div", "scale", "known_sign", "frac_for", "isqrt_plc", "ISQRT_NEWTON_STEPS",
     "FixedPointError", "RangeError", "TableFormatError",
 ]
 
@@ -98,6 +98,22 @@ def scale(x: int, n: int) -> int:
         return x << n
     d = 1 << -n
     return x // d if x >= 0 else -((-x) // d)
+
+
+def known_sign(t: QType) -> int:
+    """+1 when every value of the declared raw range is >= 0, -1 when every value is <= 0,
+    0 otherwise. A back end may then lower ``scale(x, n)`` (n < 0) to an arithmetic shift
+    (``x >> -n`` for +1, ``-((-x) >> -n)`` for -1): for a known sign the shift *is* the
+    truncation toward zero defined above, so the result is the same integer. The Python
+    back ends (``executor``, ``hil.batch``) do; the ST emitters do not (no shifts on signed
+    types in strict IEC)."""
+    if t.is_bool:
+        return 0
+    if t.lo >= 0:
+        return 1
+    if t.hi <= 0:
+        return -1
+    return 0
 
 
 def frac_for(magnitude: float, cap: int = MAX_FRAC) -> int:

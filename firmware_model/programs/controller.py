@@ -20,10 +20,15 @@ from firmware_model.fixed.targets import S7_1200, Target
 from firmware_model.interface import Controller, Measurement, Reference
 from firmware_model.programs.process_image import InputStage
 
-__all__ = ["FixedPointController", "ProgramFactory"]
+__all__ = ["FixedPointController", "ProgramFactory", "site_label"]
 
 #: (params, gains, target) -> Program
 ProgramFactory = Callable[..., Program]
+
+
+def site_label(n) -> str:
+    """How a saturation site is named in reports: ``%id block name``."""
+    return f"%{n.id} {n.block.name if n.block else 'input'} {n.name or n.op.value}"
 
 
 @dataclass
@@ -66,8 +71,7 @@ class FixedPointController(Controller):
 
     def saturations(self) -> list[str]:
         """Names of the saturation sites whose overflow bit latched since the reset."""
-        return [f"%{n.id} {n.block.name if n.block else 'input'} {n.name or n.op.value}"
-                for n in self.exe.flagged_sites()]
+        return [site_label(n) for n in self.exe.flagged_sites()]
 
     def estimates(self):
         """The DIAG_* outputs by name (``x_hat_0`` ...), and the indexed ones also grouped as
