@@ -1,49 +1,73 @@
-"""Batched (hil.batch.run_batch) against one-by-one (hil.runner.run) closed loops, one core,
-measured in the same run: ftc-fixed, E1-length (120 s) random stress scenarios.
+"""A campaign batched (``hil.campaign_batch.evaluate_batched``) against one case at a time
+(``hil.campaign.evaluate``, what ``--executor local`` runs), one core, measured in the same
+run: ftc-fixed, E1-length (120 s) random stress scenarios, the whole verdict (closed loop,
+properties, metrics) in both.
 
-    python benchmarks/bench_batch.py [--n 1000] [--single 20] [--duration 120]
+    python -m benchmarks.bench_batch [--n 1000] [--single 20] [--duration 120] [--json]
 
-The one-by-one figure is measured on ``--single`` scenarios of the same campaign and given
-per scenario (1,000 one-by-one E1-length runs take about 2.5 h on this machine).
+The one-by-one figure is measured on the first ``--single`` cases of the same campaign and
+given per case (1,000 one-by-one E1-length runs take about 1.5 h on this machine); the
+verdicts of those cases must be identical in both (reported as ``verdicts_identical``).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import time
+import os
 
-from firmware_model.controllers import make_controller
-from hil.batch import run_batch
-from hil.campaign import random_cases
-from hil.runner import run
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402 - the thread variables must be set before numpy loads
+import json  # noqa: E402
+import time  # noqa: E402
+
+from benchmarks.bench_closed_loop import pin_to_one_cpu  # noqa: E402
+from firmware_model.controllers import make_controller  # noqa: E402
+from hil.campaign import evaluate, random_cases  # noqa: E402
+from hil.campaign_batch import evaluate_batched  # noqa: E402
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--single", type=int, default=20)
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--controller", default="ftc-fixed")
+    ap.add_argument("--envelope", default="stress")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-pin", action="store_true")
+    ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    cases = random_cases(a.n, 0, "stress", [a.controller], duration=a.duration)
-    scen = [c.scenario() for c in cases]
+    cpu = None if a.no_pin else pin_to_one_cpu()
+    cases = random_cases(a.n, a.seed, a.envelope, [a.controller], duration=a.duration)
     ctrl = make_controller(a.controller)
     t0 = time.perf_counter()
-    singles = [run(scen[j], ctrl, seed=cases[j].seed) for j in range(a.single)]
+    singles = [evaluate(cases[j], ctrl) for j in range(a.single)]
     t_single = (time.perf_counter() - t0) / a.single
     t0 = time.perf_counter()
-    res = run_batch(scen, a.controller, [c.seed for c in cases])
+    batched = evaluate_batched(cases)
     t_batch = (time.perf_counter() - t0) / a.n
-    same = all(singles[j].metrics == res.metrics[j] for j in range(a.single))
+    same = all(singles[j].to_dict() == batched[j].to_dict() for j in range(a.single))
     out = {"scenarios": a.n, "duration_s": a.duration, "controller": a.controller,
-           "one_by_one_s_per_scenario": round(t_single, 4),
-           "batched_s_per_scenario": round(t_batch, 4),
+           "envelope": a.envelope, "cpu": cpu,
+           "one_by_one_s_per_case": round(t_single, 4),
+           "batched_s_per_case": round(t_batch, 4),
            "speedup": round(t_single / t_batch, 2),
            "one_by_one_total_estimate_s": round(t_single * a.n, 1),
            "batched_total_s": round(t_batch * a.n, 1),
-           "metrics_identical_on_single_subset": same}
-    print(json.dumps(out))
+           "verdicts_identical": same}
+    if a.json:
+        print(json.dumps(out))
+        return
+    print(f"$ python -m benchmarks.bench_batch --n {a.n} --single {a.single} "
+          f"--duration {a.duration:g}")
+    print(f"{a.n} {a.envelope} cases of {a.duration:g} s, {a.controller}, one CPU ({cpu})")
+    print(f"{'what':<34}{'s per case':>12}{'total [s]':>12}")
+    print(f"{'one by one (evaluate), measured':<34}{t_single:>12.3f}"
+          f"{t_single * a.n:>12.0f}  (estimate from {a.single} cases)")
+    print(f"{'batched (evaluate_batched)':<34}{t_batch:>12.3f}{t_batch * a.n:>12.0f}")
+    print(f"speed-up {t_single / t_batch:.1f}x; verdicts of the {a.single} cases identical: "
+          f"{same}")
 
 
 if __name__ == "__main__":

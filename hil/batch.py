@@ -17,12 +17,9 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from firmware_model.fixed.ir import Node, Op, Program, known_sign, scale
-from firmware_model.interface import Reference
 from firmware_model.params import DEFAULT, Params
 from hil.metrics import settling_time
 
@@ -214,11 +211,13 @@ class BatchedProgram:
 
 
 class BatchedFixedController:
-    """B fixed-point controllers of one program (``<name>-fixed``) in lockstep; the input
-    stage (float to raw process image) runs per instance, as in ``FixedPointController``."""
+    """B fixed-point controllers of one program (``<name>-fixed``) in lockstep, with the
+    input stage (float to raw process image) of ``FixedPointController`` vectorised
+    (``hil.batch_io.BatchedInputStage``)."""
 
     def __init__(self, name: str, size: int, params: Params = DEFAULT):
         from firmware_model.controllers import make_controller
+        from hil.batch_io import BatchedInputStage
 
         base = name.removesuffix("-fixed")
         self.template = make_controller(f"{base}-fixed", params)
@@ -226,23 +225,18 @@ class BatchedFixedController:
         self.params = params
         self.program = self.template.program
         self.exe = BatchedProgram(self.program, size)
-        from firmware_model.programs.process_image import InputStage
-
-        k = self.template.counts_to_speed(1)
-        self.stages = [InputStage(k) for _ in range(size)]
+        self.stage = BatchedInputStage(self.template.counts_to_speed(1), size)
         self._fr = [2.0 ** -n.type.frac for _, n, _ in self.program.outputs]
         self._outputs = {nm: j for j, (nm, _, _) in enumerate(self.program.outputs)}
 
     def reset(self) -> None:
         self.exe.reset()
-        for s in self.stages:
-            s.reset()
+        self.stage.reset()
 
-    def step(self, meas, refs) -> np.ndarray:
-        """meas, refs: one Measurement / Reference per instance -> torques (B, 2)."""
-        rows = np.array([s.image(m, r) for s, m, r in zip(self.stages, meas, refs)],
-                        dtype=np.int64).T
-        O = self.exe.step(rows)
+    def step(self, values, valid, ref_x, ref_y) -> np.ndarray:
+        """Measurements (5, B) with their validity (5, B) and the reference points (B,), as
+        ``hil.batch_io.BatchedSensors`` gives them -> torques (B, 2)."""
+        O = self.exe.step(self.stage.image(values, valid, ref_x, ref_y))
         return np.stack([O[0] * self._fr[0], O[1] * self._fr[1]], axis=1)
 
     def output(self, name: str) -> np.ndarray:
@@ -352,8 +346,8 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
     ``observer(k, ctrl, u, x)``, if given, is called after each scan with the step index, the
     :class:`BatchedFixedController` (its outputs), the torque commands (B, 2) and the plant
     state of that scan (B, 8): reductions over a long run without recording the traces."""
+    from hil.batch_io import BatchedReference, BatchedSensors, batched_eta
     from hil.runner import steady_window
-    from hil.sensors import SensorSuite
 
     scenarios = list(scenarios)
     B = len(scenarios)
@@ -366,10 +360,10 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
     ctrl = BatchedFixedController(controller, B, params)
     ctrl.reset()
     faults = [s.faults_for(ctrl.name) for s in scenarios]
-    sensors = [SensorSuite(params, f, s.channel_scales(params), sd)
-               for f, s, sd in zip(faults, scenarios, seeds)]
-    k_speed = [1.0 / s.counts_per_speed for s in sensors]
-    del k_speed
+    sensors = BatchedSensors(params, faults, [s.channel_scales(params) for s in scenarios],
+                             seeds, N)
+    refs = BatchedReference([s.trajectory for s in scenarios], N, T)
+    eta = batched_eta(faults, N, T)
     x0 = np.array([(*s.initial_pose, 0.0, 0.0, 0.0, 0.0, 0.0) for s in scenarios], dtype=float)
     plant = BatchedPlant(params, x0)
     lim = params.vehicle.tau_max
@@ -377,32 +371,26 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
     eh = np.empty((N, B))
     state = np.empty((N, B, 8)) if record else None
     tau = np.empty((N, B, 2)) if record else None
-    trajs = [s.trajectory for s in scenarios]
+    two_pi = 2 * np.pi
     for k in range(N):
-        tk = k * T
         X = plant.x
-        rows = np.stack(X, axis=1)
-        xs = rows.tolist()
-        meas = [sn.sample(tk, x) for sn, x in zip(sensors, xs)]
-        refs, xr, yr, hr = [], np.empty(B), np.empty(B), np.empty(B)
-        for j, tr in enumerate(trajs):
-            a, b, dxr, dyr, _, _ = tr.pva(tk)
-            refs.append(Reference(a, b))
-            xr[j], yr[j], hr[j] = a, b, math.atan2(dyr, dxr)
+        values, valid = sensors.sample(k, X)
+        xr, yr, hr = refs.at(k)
         e[k] = np.hypot(X[0] - xr, X[1] - yr)
-        eh[k] = (X[2] - hr + np.pi) % (2 * np.pi) - np.pi
-        u = ctrl.step(meas, refs)
-        if record:
-            state[k] = rows
-            tau[k] = u
-        if observer is not None:
-            observer(k, ctrl, u, rows)
-        eta = np.array([f.eta(tk) for f in faults])
+        eh[k] = (X[2] - hr + np.pi) % two_pi - np.pi
+        u = ctrl.step(values, valid, xr, yr)
+        if record or observer is not None:
+            rows = np.stack(X, axis=1)
+            if record:
+                state[k] = rows
+                tau[k] = u
+            if observer is not None:
+                observer(k, ctrl, u, rows)
         uL = np.where(np.isnan(u[:, 0]), 0.0, u[:, 0])
         uR = np.where(np.isnan(u[:, 1]), 0.0, u[:, 1])
         uL = np.where(uL > lim, lim, np.where(uL < -lim, -lim, uL))
         uR = np.where(uR > lim, lim, np.where(uR < -lim, -lim, uR))
-        plant.advance(eta[:, 0] * uL, eta[:, 1] * uR, n_sub)
+        plant.advance(eta[k, :, 0] * uL, eta[k, :, 1] * uR, n_sub)
     t = np.arange(N) * T
     metrics = []
     for j, s in enumerate(scenarios):

@@ -14,7 +14,9 @@ property           claim                                                        
 ``no_saturation``  no overflow bit latched (fixed-point controllers)            assumption-2
 ``steady_error``   max position error over [10 s, end] <= STEADY_BOUND_M        assumption-2
 ``flagged``        every identifiable fault (``envelopes.IDENTIFIABLE``) with   stress
-                   onset >= ARM_BY_S (5 s) is flagged on its channel within 1 s
+                   onset >= ARM_BY_S (5 s), not under a dropout or stuck value
+                   on its channel (:func:`masked`), is flagged on its channel
+                   within 1 s
 =================  ===========================================================  ===========
 
 Random campaigns draw case ``i`` from its own generator ``default_rng([seed, i])``
@@ -44,7 +46,7 @@ from hil.scenarios import Scenario
 from hil.trajectories import Trajectory, from_dict
 
 __all__ = ["Case", "Verdict", "PROPERTIES", "STEADY_BOUND_M", "STEADY_FROM_S", "ETA_MIN",
-           "evaluate", "random_cases", "file_cases", "run_campaign", "summarise",
+           "evaluate", "masked", "random_cases", "file_cases", "run_campaign", "summarise",
            "write_worst_cases", "plot_campaign", "CampaignResult"]
 
 #: Bound on the steady tracking error in the assumption-2 envelope [m] over
@@ -142,9 +144,21 @@ class _Probe:
         return u
 
 
+def masked(f, schedule: FaultSchedule) -> bool:
+    """Is fault f hidden by a dropout or a stuck value on its own channel at some time of
+    [onset, onset + FLAG_WITHIN_S]? A dropped channel has no sample to test, and a stuck one
+    holds a value read before the fault acted (the injector applies stuck after scale and
+    bias), so the sensors cannot show the fault then. (Found by the 1,000-case stress
+    campaign: 6 of its 12 unflagged faults sat under a dropout or a stuck value.)"""
+    t0, t1 = f.start, f.start + FLAG_WITHIN_S
+    return any(g is not f and g.channel == f.channel and g.kind in ("dropout", "stuck")
+               and g.start < t1 and (g.end is None or g.end > t0) for g in schedule.sensor)
+
+
 def _flag_check(case: Case, status: np.ndarray, T: float) -> tuple[bool | None, dict]:
     """Every identifiable fault with onset after arming, lasting >= FLAG_WITHIN_S and ending
-    before the run, is flagged on its channel within FLAG_WITHIN_S of its onset."""
+    before the run, and not masked (:func:`masked`), is flagged on its channel within
+    FLAG_WITHIN_S of its onset."""
     from firmware_model.interface import CHANNELS
 
     if len(status) == 0:
@@ -158,8 +172,14 @@ def _flag_check(case: Case, status: np.ndarray, T: float) -> tuple[bool | None, 
             times[ch] = round(float(t[np.argmax(on)]), 6)
     checked = False
     ok = True
-    for f in case.schedule.sensor:
-        if not identifiable(f):
+    sched = case.schedule
+    scales = None
+    for f in sched.sensor:
+        if not identifiable(f) or masked(f, sched):
+            continue
+        if scales is None:
+            scales = case.scenario().channel_scales()
+        if not identifiable(f, sched, scales):
             continue
         end = f.end if f.end is not None else case.duration
         if f.start < ARM_BY_S or end - f.start < FLAG_WITHIN_S \

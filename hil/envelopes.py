@@ -79,6 +79,17 @@ class Envelope:
     def kind_fields(self, kind: str) -> dict:
         return self.magnitudes.get(kind, {})
 
+    def eight_scale_for(self, omega: float) -> Range:
+        """The figure-eight scales allowed at angular rate omega: ``eight_scale`` capped so
+        that the peak reference speed, sqrt(2) ax omega (at the start, the centre crossing),
+        stays within the circles' ``speed`` range. A faster figure-eight asks for more than
+        the torque limit from a standing start (measured on the 1,000-case stress campaign:
+        of the figure-eights with a peak speed of 1.6-2.1 m/s, 5 of 39 never armed their
+        residual tests and 9 armed after 5 s, against none of the 834 cases below 1.2 m/s;
+        docs/campaigns.md)."""
+        lo, hi = self.eight_scale
+        return (lo, max(lo, min(hi, self.speed[1] / (math.sqrt(2.0) * omega))))
+
 
 _A2_MAG = {
     "noise": {"level": {"pos": (0.0, 0.005), "theta": (0.0, 0.005), "wheel": (0.0, 0.01)}},
@@ -170,9 +181,46 @@ def magnitude(f: SensorFault | ActuatorFault) -> float:
     return math.inf if f.end is None else f.end - f.start
 
 
-def identifiable(f: SensorFault) -> bool:
+#: Margin factor over the residual test's threshold (as in IDENTIFIABLE).
+TEST_MARGIN_FACTOR = 1.5
+
+
+def identifiable(f: SensorFault, schedule: FaultSchedule | None = None,
+                 scales=None) -> bool:
+    """Is f a fault this sensor set must flag? Its magnitude reaches IDENTIFIABLE, and, when
+    the rest of the ``schedule`` (with the channel ``scales`` its noise levels refer to) adds
+    noise on f's channel during [onset, onset + FLAG_WITHIN_S]: a bias must also reach 1.5
+    times the residual test's threshold at that noise, k_sigma sigma + margin (``FTCGains``;
+    the test adapts to the noise it measures, docs/ftc.md), and a gain error is not promised
+    at all (its residual, |g - 1| x Omega, depends on the wheel speed of the moment, and the
+    test's noise estimate decays only after the noise ends). (Found by the 1,000-case stress
+    campaign: the two unflagged faults that no dropout or stuck value hid sat under extra
+    noise on their wheel channel: a -7.9 rad/s bias under 5 % noise, sigma 1.23 rad/s, where
+    the threshold is 1.5 x (6 x 1.23 + 0.5) = 11.8 rad/s; a gain of 0.41 under 9 % noise,
+    flagged 4.1 s late.)"""
     thr = IDENTIFIABLE.get((f.kind, channel_class(f.channel)))
-    return thr is not None and magnitude(f) >= thr
+    if thr is None or magnitude(f) < thr:
+        return False
+    if schedule is None:
+        return True
+    i = CHANNELS.index(f.channel)
+    t0, t1 = f.start, f.start + FLAG_WITHIN_S
+    var = 0.0
+    for g in schedule.sensor:
+        if g is f or g.kind != "noise" or g.channel != f.channel:
+            continue
+        if g.start < t1 and (g.end is None or g.end > t0):
+            sig = g.sigma if g.sigma is not None else g.level * float(scales[i])
+            var += sig * sig
+    if var == 0.0:
+        return True
+    from firmware_model.reference.ftc import FTCGains
+
+    if f.kind == "scale":
+        return False
+    gains = FTCGains()
+    need = TEST_MARGIN_FACTOR * (gains.k_sigma * math.sqrt(var) + gains.fdi_margin[i])
+    return magnitude(f) >= need
 
 
 # -- the seeded sampler (numpy) ---------------------------------------------------------------
@@ -209,8 +257,9 @@ def sample_schedule(rng: np.random.Generator, env: Envelope) -> FaultSchedule:
 
 def sample_trajectory(rng: np.random.Generator, env: Envelope) -> Trajectory:
     if rng.random() < env.p_eight:
-        ax = _u(rng, env.eight_scale)
-        return FigureEight(ax=ax, ay=ax / 2.0, y0=0.0, omega=_u(rng, env.eight_omega))
+        omega = _u(rng, env.eight_omega)
+        ax = _u(rng, env.eight_scale_for(omega))
+        return FigureEight(ax=ax, ay=ax / 2.0, y0=0.0, omega=omega)
     R = _u(rng, env.radius)
     return Circle(radius=R, omega=_u(rng, env.speed) / R)
 

@@ -91,8 +91,9 @@ def fault_schedules(draw, envelope: str | Envelope = "stress"):
 def trajectories(draw, envelope: str | Envelope = "stress"):
     env = get_envelope(envelope)
     if env.p_eight > 0 and draw(st.booleans()):
-        ax = draw(_float(env.eight_scale))
-        return FigureEight(ax=ax, ay=ax / 2.0, y0=0.0, omega=draw(_float(env.eight_omega)))
+        omega = draw(_float(env.eight_omega))
+        ax = draw(_float(env.eight_scale_for(omega)))
+        return FigureEight(ax=ax, ay=ax / 2.0, y0=0.0, omega=omega)
     R = draw(_float(env.radius))
     return Circle(radius=R, omega=draw(_float(env.speed)) / R)
 

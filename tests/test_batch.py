@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import random
 
 import numpy as np
@@ -53,10 +54,27 @@ def test_batched_program_equals_executor_on_random_rows(name):
             assert [int(s[b]) for s in bat.S] == [int(s) for s in exe.S]
 
 
+def _early(case, dt=4.5):
+    """The case with its fault onsets dt earlier (stress onsets are 5-10 s), so that short
+    runs exercise every fault kind."""
+    def shift(d):
+        d = dict(d)
+        d["start"] = max(0.0, d.get("start", 0.0) - dt)
+        if d.get("end") is not None:
+            d["end"] = max(d["start"] + 0.05, d["end"] - dt)
+        return d
+    f = case.faults
+    return dataclasses.replace(case, faults={
+        "sensor": [shift(x) for x in f.get("sensor", [])],
+        "actuator": [shift(x) for x in f.get("actuator", [])]})
+
+
 def test_batched_closed_loop_is_bit_identical_to_single_runs():
-    """100 random stress scenarios (ftc-fixed, 3 s): state and torque traces equal bit for
-    bit, and the metrics."""
-    cases = random_cases(100, 11, "stress", ["ftc-fixed"], duration=3.0)
+    """100 random stress scenarios (ftc-fixed, 3 s, fault onsets moved to 0.5-5.5 s): state and
+    torque traces equal bit for bit, and the metrics and saturation sites."""
+    cases = [_early(c) for c in random_cases(100, 11, "stress", ["ftc-fixed"], duration=3.0)]
+    assert sum(bool(c.faults["sensor"]) and c.faults["sensor"][0]["start"] < 2.5
+               for c in cases) > 20
     scen = [c.scenario() for c in cases]
     res = run_batch(scen, "ftc-fixed", [c.seed for c in cases], record=True)
     ctrl = make_controller("ftc-fixed")
@@ -66,3 +84,4 @@ def test_batched_closed_loop_is_bit_identical_to_single_runs():
         assert np.array_equal(r.trace.tau_cmd, res.tau_cmd[:, j]), j
         assert r.metrics == res.metrics[j]
         assert bool(ctrl.saturations()) == bool(res.saturated[j])
+        assert ctrl.saturations() == res.saturations[j]

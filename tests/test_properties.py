@@ -187,3 +187,70 @@ def test_regression_ftc_fixed_never_arms():
                              "value": 1.0}], "actuator": []}, 0, 14.0, "stress")
     v = evaluate(case, _ctrl("ftc-fixed"))
     assert v.properties["flagged"] is True, v.flag_times
+
+
+# -- regressions found by the 1,000-case stress campaign (docs/campaigns.md) -----------------
+_CAMPAIGN_201 = Case(201, "ftc-fixed", {"type": "circle", "radius": 10.855402000599756,
+                                        "omega": 0.08119184727073331, "cx": 0.0, "cy": 0.0,
+                                        "phase": 0.0},
+                     (10.57885661482203, 0.29128680039434995, 1.7672965895954817),
+                     {"sensor": [{"kind": "dropout", "channel": "x", "start": 3.314,
+                                  "end": 12.433},
+                                 {"kind": "dropout", "channel": "omega_l", "start": 5.792},
+                                 {"kind": "bias", "channel": "x", "start": 5.447,
+                                  "value": -2.535263691472043}], "actuator": []},
+                     675390361, 20.0, "stress")
+_CAMPAIGN_576 = Case(576, "ftc-fixed", {"type": "circle", "radius": 13.01201277375278,
+                                        "omega": 0.0897593522275748, "cx": 0.0, "cy": 0.0,
+                                        "phase": 0.0},
+                     (13.475056773544644, -0.0028664802303302117, 1.639310812225377),
+                     {"sensor": [{"kind": "noise", "channel": "omega_l", "start": 6.285,
+                                  "end": 14.527, "level": 0.0513031102883628},
+                                 {"kind": "bias", "channel": "omega_l", "start": 13.519,
+                                  "value": -7.890153503045312}],
+                      "actuator": [{"side": "left", "eta": 0.5143138578236399, "start": 4.759,
+                                    "ramp": 7.282954821946599}]},
+                     1158891368, 20.0, "stress")
+
+
+def test_regression_a_bias_under_a_dropout_is_not_promised():
+    """Campaign case 201: a -2.5 m bias on x from 5.4 s while x is dropped out (3.3-12.4 s)
+    was "missed" (flagged at 12.47 s, when x came back). No sample, no test: the property now
+    skips faults masked by a dropout or stuck value on their channel (``campaign.masked``)."""
+    from hil.campaign import masked
+
+    bias = _CAMPAIGN_201.schedule.sensor[2]
+    assert masked(bias, _CAMPAIGN_201.schedule)
+    v = evaluate(_CAMPAIGN_201, _ctrl("ftc-fixed"))
+    assert v.properties["flagged"] is None        # nothing left to check in this case
+    assert 12.433 <= v.flag_times["x"] <= 12.433 + 1.0   # flagged within 1 s of the restore
+
+
+def test_regression_a_bias_under_channel_noise_must_clear_the_noise_threshold():
+    """Campaign case 576: a -7.9 rad/s bias on omega_l under 5 % noise on that channel (sigma
+    1.23 rad/s) was never flagged: the residual test's threshold is then 6 sigma + 0.5 = 7.9
+    rad/s, and the promise asks for 1.5 times that. ``identifiable`` now takes the channel's
+    extra noise into account."""
+    from hil.envelopes import identifiable
+
+    s = _CAMPAIGN_576.schedule
+    bias = s.sensor[1]
+    scales = _CAMPAIGN_576.scenario().channel_scales()
+    assert identifiable(bias) and not identifiable(bias, s, scales)
+    big = SensorFault("bias", "omega_l", 13.519, value=-20.0)
+    assert identifiable(big, FaultSchedule(sensor=(s.sensor[0], big)), scales)
+
+
+def test_regression_figure_eights_stay_within_the_circles_speed():
+    """Campaign case 106 (and 5 more): a figure-eight of ax = 13.8 m at 0.093 rad/s starts at
+    1.81 m/s; from a standing start the torque limit cannot follow it, so the residual tests
+    never armed. Both envelopes now cap the peak reference speed at the circles' top speed."""
+    import math
+
+    for env in ENVELOPES.values():
+        for i in range(300):
+            traj, *_ = sample_case(7, i, env)
+            if traj.to_dict()["type"] == "figure_eight":
+                assert math.sqrt(2) * traj.ax * traj.omega <= env.speed[1] + 1e-12
+        lo, hi = env.eight_scale_for(0.0926)
+        assert math.sqrt(2) * hi * 0.0926 <= env.speed[1] + 1e-12
