@@ -55,7 +55,8 @@ def main(argv=None):
            "speedup": round(t_single / t_batch, 2),
            "one_by_one_total_estimate_s": round(t_single * a.n, 1),
            "batched_total_s": round(t_batch * a.n, 1),
-           "verdicts_identical": same}
+           "verdicts_identical": same,
+           "raised": [v.case.index for v in batched if v.error is not None]}
     if a.json:
         print(json.dumps(out))
         return
@@ -68,6 +69,9 @@ def main(argv=None):
     print(f"{'batched (evaluate_batched)':<34}{t_batch:>12.3f}{t_batch * a.n:>12.0f}")
     print(f"speed-up {t_single / t_batch:.1f}x; verdicts of the {a.single} cases identical: "
           f"{same}")
+    for v in batched:
+        if v.error is not None:
+            print(f"case {v.case.index} raised (judged one by one): {v.error}")
 
 
 if __name__ == "__main__":

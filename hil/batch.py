@@ -274,6 +274,8 @@ class BatchedPlant:
         M, I, hB = veh.M, veh.I, veh.half_B
         eps, F0 = veh.eps_friction, veh.rolling_force
         L_over = veh.L / (2.0 * veh.gamma_t * veh.g)
+        half_L = 0.5 * veh.L
+        F_c = veh.gamma_t * M * veh.g
         r = veh.r
         inv_M, inv_I = 1.0 / M, 1.0 / I
         F_dx = (tL + tR) * veh.force_per_torque
@@ -296,6 +298,10 @@ class BatchedPlant:
             v = sqrt(vx * vx + vy * vy)
             F_l = where(big, absf(w) * M * v * vy / vxs, 0.0)
             D = L_over * w * vy * v / vxs
+            out = (D > half_L) | (D < -half_L)        # as hil.plant: the side-slip bound
+            Dc = where(D > 0.0, half_L, -half_L)
+            D = where(out, Dc, D)
+            F_l = where(out & big, where((w > 0.0) == (Dc > 0.0), F_c, -F_c), F_l)
             tau_s = where(big, F_l * D, 0.0)
             dvx = inv_M * (F_dx - (gL * vL + gR * vR)) + vy * w
             dvy = inv_M * (F_l - (gL + gR) * vy) - vx * w
@@ -372,25 +378,26 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
     state = np.empty((N, B, 8)) if record else None
     tau = np.empty((N, B, 2)) if record else None
     two_pi = 2 * np.pi
-    for k in range(N):
-        X = plant.x
-        values, valid = sensors.sample(k, X)
-        xr, yr, hr = refs.at(k)
-        e[k] = np.hypot(X[0] - xr, X[1] - yr)
-        eh[k] = (X[2] - hr + np.pi) % two_pi - np.pi
-        u = ctrl.step(values, valid, xr, yr)
-        if record or observer is not None:
-            rows = np.stack(X, axis=1)
-            if record:
-                state[k] = rows
-                tau[k] = u
-            if observer is not None:
-                observer(k, ctrl, u, rows)
-        uL = np.where(np.isnan(u[:, 0]), 0.0, u[:, 0])
-        uR = np.where(np.isnan(u[:, 1]), 0.0, u[:, 1])
-        uL = np.where(uL > lim, lim, np.where(uL < -lim, -lim, uL))
-        uR = np.where(uR > lim, lim, np.where(uR < -lim, -lim, uR))
-        plant.advance(eta[k, :, 0] * uL, eta[k, :, 1] * uR, n_sub)
+    with np.errstate(all="ignore"):   # a diverging scenario goes NaN; the others are unharmed
+        for k in range(N):
+            X = plant.x
+            values, valid = sensors.sample(k, X)
+            xr, yr, hr = refs.at(k)
+            e[k] = np.hypot(X[0] - xr, X[1] - yr)
+            eh[k] = (X[2] - hr + np.pi) % two_pi - np.pi
+            u = ctrl.step(values, valid, xr, yr)
+            if record or observer is not None:
+                rows = np.stack(X, axis=1)
+                if record:
+                    state[k] = rows
+                    tau[k] = u
+                if observer is not None:
+                    observer(k, ctrl, u, rows)
+            uL = np.where(np.isnan(u[:, 0]), 0.0, u[:, 0])
+            uR = np.where(np.isnan(u[:, 1]), 0.0, u[:, 1])
+            uL = np.where(uL > lim, lim, np.where(uL < -lim, -lim, uL))
+            uR = np.where(uR > lim, lim, np.where(uR < -lim, -lim, uR))
+            plant.advance(eta[k, :, 0] * uL, eta[k, :, 1] * uR, n_sub)
     t = np.arange(N) * T
     metrics = []
     for j, s in enumerate(scenarios):

@@ -16,8 +16,9 @@ traces, so a batch of 1,000 E1-length runs needs no more than a few arrays of 1,
 * ``no_saturation``, ``steady_error``: from the batch's saturation flags and metrics.
 
 Cases of a controller without a fixed-point program (``ftc``, ``pid`` ...) are evaluated one by
-one. If a batch raises, its cases are evaluated one by one, so "nothing raises" is still judged
-per case.
+one. If a batch raises, its cases are evaluated one by one, and so is a case whose plant state
+stopped being finite (the batch carries it on as NaN where the single run raises), so "nothing
+raises" is still judged per case.
 """
 
 from __future__ import annotations
@@ -137,7 +138,18 @@ def _run_one_batch(cases: list[Case], progress=None) -> list[Verdict]:
     res = run_batch([c.scenario() for c in cases], cases[0].controller,
                     [c.seed for c in cases], observer=observer)
     wall = (time.perf_counter() - t0) / len(cases)
-    return _verdicts(cases, res, holder["red"], DEFAULT.vehicle.tau_max, T, wall)
+    red = holder["red"]
+    out = _verdicts(cases, res, red, DEFAULT.vehicle.tau_max, T, wall)
+    diverged = np.flatnonzero(~red.finite)
+    if len(diverged):
+        # a plant state that left the floats: the single run raises there (the sensors cannot
+        # count pulses of a NaN wheel angle), so "nothing raises" is judged one by one
+        from firmware_model.controllers import make_controller
+
+        ctrl = make_controller(cases[0].controller)
+        for j in diverged:
+            out[j] = evaluate(cases[j], ctrl)
+    return out
 
 
 def evaluate_batched(cases: list[Case], batch_size: int = BATCH_SIZE,

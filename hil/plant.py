@@ -43,7 +43,8 @@ def track_forces(veh: Vehicle, vx: float, vy: float, w: float) -> TrackForces:
 
     F_rLx = 1/2 gamma M g v_L/(|v_L|+eps), ..., beta = arctan(v_y/v_x) (0 when |v_x| < eps),
     a_y = v omega sin(beta), D = L a_y / (2 gamma g cos beta), F_l = 2 sgn(omega) gamma D M g / L,
-    tau_s = F_l D, tau_f = (B/2)(F_rRx - F_rLx).
+    tau_s = F_l D, tau_f = (B/2)(F_rRx - F_rLx); D bounded to the contact length, |D| <= L/2
+    (docs/model.md, "Side-slip bound"), which bounds |F_l| by the Coulomb force gamma M g.
     """
     eps = veh.eps_friction
     F0 = veh.rolling_force
@@ -57,6 +58,7 @@ def track_forces(veh: Vehicle, vx: float, vy: float, w: float) -> TrackForces:
     v = math.hypot(vx, vy)
     a_y = v * w * math.sin(beta)
     D = veh.L * a_y / (2.0 * veh.gamma_t * veh.g * math.cos(beta))
+    D = max(-0.5 * veh.L, min(0.5 * veh.L, D))   # docs/model.md, "Side-slip bound"
     sgn_w = float(w > 0) - float(w < 0)  # float(): numpy bools do not subtract
     F_l = 2.0 * sgn_w * veh.gamma_t * D * veh.M * veh.g / veh.L
     tau_s = F_l * D
@@ -87,6 +89,8 @@ def _make_rhs(veh: Vehicle):
     eps = veh.eps_friction
     F0 = veh.rolling_force
     L_over = veh.L / (2.0 * veh.gamma_t * veh.g)
+    half_L = 0.5 * veh.L
+    F_coulomb = veh.gamma_t * M * veh.g
     r = veh.r
     inv_M = 1.0 / M
     inv_I = 1.0 / I
@@ -106,6 +110,9 @@ def _make_rhs(veh: Vehicle):
             v = sqrt(vx * vx + vy * vy)
             F_l = (w if w >= 0.0 else -w) * M * v * vy / vx
             D = L_over * w * vy * v / vx
+            if D > half_L or D < -half_L:   # the rotation centre at the track's end
+                D = half_L if D > 0.0 else -half_L
+                F_l = F_coulomb if (w > 0.0) == (D > 0.0) else -F_coulomb
             tau_s = F_l * D
         else:
             F_l = 0.0

@@ -85,3 +85,31 @@ def test_batched_closed_loop_is_bit_identical_to_single_runs():
         assert r.metrics == res.metrics[j]
         assert bool(ctrl.saturations()) == bool(res.saturated[j])
         assert ctrl.saturations() == res.saturations[j]
+
+
+def test_batched_plant_equals_plant_in_the_side_slip_bound():
+    """Low forward speed while turning, where the side-slip bound (docs/model.md) acts, and
+    ordinary states: BatchedPlant and Plant give the same bits."""
+    from firmware_model.params import DEFAULT
+    from hil.batch import BatchedPlant
+    from hil.plant import Plant
+
+    rnd = np.random.default_rng(5)
+    B = 64
+    x0 = np.zeros((B, 8))
+    x0[:, :3] = rnd.uniform(-5, 5, (B, 3))
+    x0[:, 3] = np.where(np.arange(B) < 32, rnd.uniform(-0.02, 0.02, B), rnd.uniform(-2, 2, B))
+    x0[:, 4] = rnd.uniform(-1, 1, B)
+    x0[:, 5] = rnd.uniform(-3, 3, B)
+    tL, tR = rnd.uniform(-40, 40, B), rnd.uniform(-40, 40, B)
+    veh = DEFAULT.vehicle
+    vx, vy, w = x0[:, 3], x0[:, 4], x0[:, 5]
+    D = veh.L * w * vy * np.hypot(vx, vy) / (2 * veh.gamma_t * veh.g * vx)
+    assert np.sum((np.abs(D) > veh.L / 2) & (np.abs(vx) >= veh.eps_friction)) >= 10
+    bp = BatchedPlant(DEFAULT, x0)
+    bp.advance(tL, tR, 4)
+    for j in range(B):
+        p = Plant(DEFAULT, x0[j, :6])
+        p.x[6:] = [0.0, 0.0]
+        p.advance(float(tL[j]), float(tR[j]), 4)
+        assert [float(v[j]) for v in bp.x] == p.x, j

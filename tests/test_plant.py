@@ -323,3 +323,16 @@ def test_paper_drive_coefficients():
     plant = Plant(Params(vehicle=paper))
     plant.advance(10.0, 16.0, 1)
     np.testing.assert_allclose(plant.state, h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-12)
+
+
+def test_side_slip_bound_at_low_forward_speed_while_turning():
+    """docs/model.md, "Side-slip bound": |D| <= L/2 and |F_l| <= gamma M g where the closed
+    form (proportional to 1/v_x) would explode, in the literal and the compiled forms alike."""
+    veh = DEFAULT.vehicle
+    for vx, vy, w in ((2 * veh.eps_friction, 0.8, 3.0), (-2 * veh.eps_friction, -0.8, 3.0),
+                      (0.01, 0.5, -2.0)):
+        tf = track_forces(veh, vx, vy, w)
+        assert abs(tf.D) == pytest.approx(0.5 * veh.L)
+        assert abs(tf.F_l) == pytest.approx(veh.gamma_t * veh.M * veh.g)
+        d = rhs(veh, np.array([0.0, 0.0, 0.3, vx, vy, w, 0.0, 0.0]), 10.0, -10.0)
+        assert np.all(np.isfinite(d)) and abs(d[4]) < 100.0

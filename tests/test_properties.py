@@ -6,9 +6,9 @@ Bounds asserted (docs/campaigns.md), 20 s runs, start within 0.5 m / 0.2 rad of 
   (``STEADY_BOUND_M``); |tau| <= 40 N m; eta_hat in [0.2, 1] (to 2**-24, the Q format of
   0.2); no NaN; no overflow bit latched;
 * stress envelope: nothing raises, no NaN, torques within limits, eta_hat in range (ftc-fixed);
-  every identifiable fault (``hil.envelopes.IDENTIFIABLE``) with onset >= 5 s is flagged on
-  its channel within 1 s (ftc, the float reference: ftc-fixed never arms, see
-  ``test_regression_ftc_fixed_never_arms``).
+  every identifiable fault (``hil.envelopes.identifiable``) with onset >= 5 s, not masked by a
+  dropout or stuck value on its channel (``hil.campaign.masked``), is flagged on its channel
+  within 1 s (ftc-fixed).
 
 Example counts: bounded in the ``ci``/``dev`` profiles (``examples(n)``), the profile's count
 under ``--hypothesis-profile=discovery``; printed at the end of the run.
