@@ -6,12 +6,13 @@ figures, it asserts nothing).
 2. Replayed, in the same process, through
    * the float reference ``make_controller("ftc").step``;
    * the compiled program (``firmware_model.fixed.executor``) in the modes ``fixed``,
-     ``real32`` and ``ideal``: the process images are made beforehand with ``InputStage``,
-     so the time is the executor's ``step`` alone;
+     ``real32`` and ``ideal``, and the fixed mode on the C back end
+     (``firmware_model.fixed.c_backend``, when a C compiler is present): the process images
+     are made beforehand with ``InputStage``, so the time is the executor's ``step`` alone;
    * the whole ``FixedPointController.step`` (input stage + step + output scaling) per mode.
    Best of ``--repeats``; steps per second, the ratio to the float reference and "x real
    time" (the controller runs every 10 ms: 100 steps per simulated second).
-3. A closed-loop E1 run of ``make_controller("ftc-fixed")`` with ``hil.runner.run``: simulated
+3. A closed-loop E1 run of ``ftc-fixed`` with ``hil.runner.run`` on each back end: simulated
    seconds per wall second on one core.
 
 Single-threaded, pinned to one CPU as ``bench_closed_loop`` is.
@@ -33,6 +34,7 @@ import time  # noqa: E402
 
 from benchmarks.bench_closed_loop import pin_to_one_cpu  # noqa: E402
 from firmware_model.controllers import make_controller  # noqa: E402
+from firmware_model.fixed.c_backend import c_compiler  # noqa: E402
 from firmware_model.fixed.executor import MODES  # noqa: E402
 from firmware_model.interface import Measurement, Reference  # noqa: E402
 from firmware_model.params import DEFAULT  # noqa: E402
@@ -83,8 +85,10 @@ def bench_replay(rec, repeats: int) -> list[dict]:
 
     rows.append({"what": "float ftc Controller.step", "mode": "float",
                  "steps_per_s": best_rate(run_ref, n, repeats)})
-    for mode in MODES:
-        ctrl = make_fixed_controller("ftc", mode=mode)
+    combos = [("fixed", "python")] + ([("fixed", "c")] if c_compiler() else []) + \
+        [(m, "python") for m in MODES if m != "fixed"]
+    for mode, backend in combos:
+        ctrl = make_fixed_controller("ftc", mode=mode, backend=backend)
         ctrl.reset()
         images = [list(ctrl.stage.image(m, r)) for m, r in rec]
         exe = ctrl.exe
@@ -101,9 +105,10 @@ def bench_replay(rec, repeats: int) -> list[dict]:
             for m, r in rec:
                 step(m, r)
 
-        rows.append({"what": f"executor step ({len(ctrl.program.nodes)} nodes)", "mode": mode,
-                     "steps_per_s": best_rate(run_exe, n, repeats)})
-        rows.append({"what": "FixedPointController.step", "mode": mode,
+        mode_s = mode if backend == "python" else f"{mode}/{backend}"
+        rows.append({"what": f"executor step ({len(ctrl.program.nodes)} nodes)",
+                     "mode": mode_s, "steps_per_s": best_rate(run_exe, n, repeats)})
+        rows.append({"what": "FixedPointController.step", "mode": mode_s,
                      "steps_per_s": best_rate(run_ctrl, n, repeats)})
     base = rows[0]["steps_per_s"]
     for r in rows:
@@ -113,17 +118,17 @@ def bench_replay(rec, repeats: int) -> list[dict]:
     return rows
 
 
-def bench_closed_loop(repeats: int) -> dict:
+def bench_closed_loop(repeats: int, backend: str = "python") -> dict:
     sc = SCENARIOS["E1"]
     best = 0.0
     for _ in range(repeats):
-        ctrl = make_controller("ftc-fixed")
+        ctrl = make_fixed_controller("ftc", backend=backend)
         t0 = time.perf_counter()
         res = run(sc, ctrl, seed=0)
         wall = time.perf_counter() - t0
         best = max(best, float(res.trace.t[-1]) / wall)
-    return {"scenario": "E1", "controller": "ftc-fixed", "x_real_time": best,
-            "saturations": len(ctrl.saturations())}
+    return {"scenario": "E1", "controller": "ftc-fixed", "backend": backend,
+            "x_real_time": best, "saturations": len(ctrl.saturations())}
 
 
 def main(argv=None) -> int:
@@ -141,21 +146,23 @@ def main(argv=None) -> int:
     cpu = None if args.no_pin else pin_to_one_cpu()
     rec = record("E3")
     rows = bench_replay(rec, args.repeats)
-    loop = None if args.no_closed_loop else bench_closed_loop(args.closed_loop_repeats)
+    loops = [] if args.no_closed_loop else [
+        bench_closed_loop(args.closed_loop_repeats, b)
+        for b in (("python", "c") if c_compiler() else ("python",))]
     if args.json:
         print(json.dumps({"command": cmd, "cpu": cpu, "steps": len(rec), "rows": rows,
-                          "closed_loop": loop}))
+                          "closed_loop": loops}))
         return 0
     print(f"E3 recorded measurements ({len(rec)} steps) replayed, best of {args.repeats}, "
           f"one CPU ({cpu}); x real time at {STEPS_PER_SIM_SECOND:.0f} steps per second")
-    print(f"{'what':<32}{'mode':<8}{'steps/s':>10}{'us/step':>10}{'vs float':>10}"
+    print(f"{'what':<32}{'mode':<10}{'steps/s':>10}{'us/step':>10}{'vs float':>10}"
           f"{'x real time':>13}")
     for r in rows:
-        print(f"{r['what']:<32}{r['mode']:<8}{r['steps_per_s']:>10.0f}{r['us_per_step']:>10.1f}"
-              f"{r['vs_float']:>10.2f}{r['x_real_time']:>13.1f}")
-    if loop is not None:
-        print(f"closed loop E1, ftc-fixed, hil.runner.run, best of {args.closed_loop_repeats}: "
-              f"{loop['x_real_time']:.1f}x real time on one core "
+        print(f"{r['what']:<32}{r['mode']:<10}{r['steps_per_s']:>10.0f}"
+              f"{r['us_per_step']:>10.1f}{r['vs_float']:>10.2f}{r['x_real_time']:>13.1f}")
+    for loop in loops:
+        print(f"closed loop E1, ftc-fixed ({loop['backend']} back end), hil.runner.run, best of "
+              f"{args.closed_loop_repeats}: {loop['x_real_time']:.1f}x real time on one core "
               f"({loop['saturations']} saturation sites latched)")
     return 0
 

@@ -9,6 +9,7 @@ Per scan: the input stage turns the measurement into the raw process image
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -20,7 +21,10 @@ from firmware_model.fixed.targets import S7_1200, Target
 from firmware_model.interface import Controller, Measurement, Reference
 from firmware_model.programs.process_image import InputStage
 
-__all__ = ["FixedPointController", "ProgramFactory", "site_label"]
+__all__ = ["FixedPointController", "ProgramFactory", "site_label", "BACKENDS"]
+
+#: Executor back ends of a fixed-mode program (``FixedPointController.backend``).
+BACKENDS = ("python", "c")
 
 #: (params, gains, target) -> Program
 ProgramFactory = Callable[..., Program]
@@ -33,12 +37,18 @@ def site_label(n) -> str:
 
 @dataclass
 class FixedPointController(Controller):
-    """Runs ``factory(params, gains, target)`` in the executor's ``mode``."""
+    """Runs ``factory(params, gains, target)`` in the executor's ``mode``.
+
+    ``backend`` (fixed mode): ``"python"``, the executor's generated Python (the default; needs
+    nothing), or ``"c"``, the same schedule compiled by the system C compiler
+    (``firmware_model.fixed.c_backend``, bit-identical, ~70x faster); ``None`` reads the
+    environment variable ``TMV_FTC_EXECUTOR`` (``python`` when unset)."""
 
     gains: object = None
     target: Target = S7_1200
     mode: str = "fixed"
     factory: ProgramFactory | None = field(default=None, repr=False)
+    backend: str | None = None
 
     name = "fixed"
 
@@ -47,7 +57,17 @@ class FixedPointController(Controller):
         if self.factory is None:
             raise TypeError("FixedPointController needs a program factory")
         self.program = self.factory(self.params, self.gains, self.target)
-        self.exe = compile_program(self.program, self.mode)
+        backend = self.backend or os.environ.get("TMV_FTC_EXECUTOR", "python")
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown executor back end {backend!r} (TMV_FTC_EXECUTOR?); "
+                             f"expected one of {BACKENDS!r}")
+        if backend == "c" and self.mode == "fixed":
+            from firmware_model.fixed.c_backend import compile_c
+
+            self.exe = compile_c(self.program)
+        else:
+            self.exe = compile_program(self.program, self.mode)
+        self.backend = backend
         self.stage = InputStage(self.counts_to_speed(1))
         self._outputs = {name: k for k, (name, _, _) in enumerate(self.program.outputs)}
         self.gains_hash = self.program.gains_hash

@@ -57,7 +57,8 @@ def build_program(name: str, target: Target = S7_1200, params: Params = DEFAULT,
 
 
 def make_fixed_controller(name: str, params: Params = DEFAULT, gains=None,
-                          mode: str = "fixed", target: Target | None = None):
+                          mode: str = "fixed", target: Target | None = None,
+                          backend: str | None = None):
     from firmware_model.programs.controller import FixedPointController
 
     mod = _module(name)
@@ -71,7 +72,7 @@ def make_fixed_controller(name: str, params: Params = DEFAULT, gains=None,
     if mode == "fixed" and target.real:
         build_target = S7_1200
     ctrl = FixedPointController(params=params, gains=gains, target=build_target, mode=mode,
-                                factory=mod.build)
+                                factory=mod.build, backend=backend)
     ctrl.name = f"{name}-fixed" if mode == "fixed" else f"{name}-real"
     ctrl.gain_source = "tuned_gains.json"
     return ctrl
