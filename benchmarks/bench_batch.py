@@ -6,8 +6,9 @@ properties, metrics) in both.
     python -m benchmarks.bench_batch [--n 1000] [--single 20] [--duration 120] [--json]
 
 The one-by-one figure is measured on the first ``--single`` cases of the same campaign and
-given per case (1,000 one-by-one E1-length runs take about 1.5 h on this machine); the
-verdicts of those cases must be identical in both (reported as ``verdicts_identical``).
+given per case (1,000 one-by-one E1-length runs take about 1.8 h on this machine); the
+verdicts of those cases must be identical in both (reported as ``verdicts_identical``). For
+context, the same cases one by one on the executor's C back end (when a C compiler exists).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import time  # noqa: E402
 
 from benchmarks.bench_closed_loop import pin_to_one_cpu  # noqa: E402
 from firmware_model.controllers import make_controller  # noqa: E402
+from firmware_model.fixed.c_backend import c_compiler  # noqa: E402
 from hil.campaign import evaluate, random_cases  # noqa: E402
 from hil.campaign_batch import evaluate_batched  # noqa: E402
 
@@ -44,6 +46,15 @@ def main(argv=None):
     t0 = time.perf_counter()
     singles = [evaluate(cases[j], ctrl) for j in range(a.single)]
     t_single = (time.perf_counter() - t0) / a.single
+    t_c = None
+    if c_compiler() is not None and a.controller.endswith("-fixed"):
+        from firmware_model.programs.registry import make_fixed_controller
+
+        cctrl = make_fixed_controller(a.controller.removesuffix("-fixed"), backend="c")
+        t0 = time.perf_counter()
+        for j in range(a.single):
+            evaluate(cases[j], cctrl)
+        t_c = (time.perf_counter() - t0) / a.single
     t0 = time.perf_counter()
     batched = evaluate_batched(cases)
     t_batch = (time.perf_counter() - t0) / a.n
@@ -51,6 +62,7 @@ def main(argv=None):
     out = {"scenarios": a.n, "duration_s": a.duration, "controller": a.controller,
            "envelope": a.envelope, "cpu": cpu,
            "one_by_one_s_per_case": round(t_single, 4),
+           "one_by_one_c_backend_s_per_case": None if t_c is None else round(t_c, 4),
            "batched_s_per_case": round(t_batch, 4),
            "speedup": round(t_single / t_batch, 2),
            "one_by_one_total_estimate_s": round(t_single * a.n, 1),
@@ -66,6 +78,8 @@ def main(argv=None):
     print(f"{'what':<34}{'s per case':>12}{'total [s]':>12}")
     print(f"{'one by one (evaluate), measured':<34}{t_single:>12.3f}"
           f"{t_single * a.n:>12.0f}  (estimate from {a.single} cases)")
+    if t_c is not None:
+        print(f"{'one by one, C back end (context)':<34}{t_c:>12.3f}{t_c * a.n:>12.0f}")
     print(f"{'batched (evaluate_batched)':<34}{t_batch:>12.3f}{t_batch * a.n:>12.0f}")
     print(f"speed-up {t_single / t_batch:.1f}x; verdicts of the {a.single} cases identical: "
           f"{same}")

@@ -58,6 +58,10 @@ class Envelope:
     onset: Range = (5.0, 10.0)
     length: Range = (1.0, 10.0)
     open_ended: bool = True
+    #: at most one fault of each kind on a channel: the bounds are per channel, and two drifts
+    #: (gains, noises) on one channel add up past them (found by the discovery run: two
+    #: 7.8 mm/s drifts on x, 15.6 mm/s in all, against the 1 cm/s the envelope states)
+    one_per_kind_and_channel: bool = False
     #: kind -> field -> channel class -> range
     magnitudes: dict = field(default_factory=dict)
     #: actuator: efficiency reached and the ramp length [s] (0: a step allowed when lo = 0)
@@ -116,6 +120,7 @@ ENVELOPES: dict[str, Envelope] = {
             "2 mrad/s, 0.02 rad/s^2, gain within 0.5 % / 1 % / 2 %) and slow efficiency loss "
             "(ramps of 10-30 s to eta >= 0.6): the paper's Assumption 2 regime",
         sensor_kinds=("noise", "drift", "scale"),
+        one_per_kind_and_channel=True,
         magnitudes=_A2_MAG,
         eta=(0.6, 1.0), ramp=(10.0, 30.0),
         # the start within 10 m of the origin: the residual range of the fixed-point FDI
@@ -251,7 +256,12 @@ def sample_actuator_fault(rng: np.random.Generator, env: Envelope) -> ActuatorFa
 def sample_schedule(rng: np.random.Generator, env: Envelope) -> FaultSchedule:
     ns = int(rng.integers(env.n_sensor[0], env.n_sensor[1] + 1))
     na = int(rng.integers(env.n_actuator[0], env.n_actuator[1] + 1))
-    return FaultSchedule(sensor=tuple(sample_sensor_fault(rng, env) for _ in range(ns)),
+    sensor = [sample_sensor_fault(rng, env) for _ in range(ns)]
+    if env.one_per_kind_and_channel:   # drop repeats (after drawing: the stream is unchanged)
+        seen: set = set()
+        sensor = [f for f in sensor
+                  if (f.kind, f.channel) not in seen and not seen.add((f.kind, f.channel))]
+    return FaultSchedule(sensor=tuple(sensor),
                          actuator=tuple(sample_actuator_fault(rng, env) for _ in range(na)))
 
 

@@ -80,8 +80,9 @@ def actuator_faults(draw, envelope: str | Envelope = "stress"):
 @st.composite
 def fault_schedules(draw, envelope: str | Envelope = "stress"):
     env = get_envelope(envelope)
+    unique = (lambda f: (f.kind, f.channel)) if env.one_per_kind_and_channel else None
     sensor = draw(st.lists(sensor_faults(env), min_size=env.n_sensor[0],
-                           max_size=env.n_sensor[1]))
+                           max_size=env.n_sensor[1], unique_by=unique))
     act = draw(st.lists(actuator_faults(env), min_size=env.n_actuator[0],
                         max_size=env.n_actuator[1]))
     return FaultSchedule(sensor=tuple(sensor), actuator=tuple(act))

@@ -254,3 +254,27 @@ def test_regression_figure_eights_stay_within_the_circles_speed():
                 assert math.sqrt(2) * traj.ax * traj.omega <= env.speed[1] + 1e-12
         lo, hi = env.eight_scale_for(0.0926)
         assert math.sqrt(2) * hi * 0.0926 <= env.speed[1] + 1e-12
+
+
+def test_regression_two_drifts_on_one_channel_leave_the_assumption2_envelope():
+    """Found by the discovery run (2,000 examples): two 7.8 mm/s drifts on x from 5 s, 15.6
+    mm/s in all, on a figure-eight (ax 8 m, 0.094 rad/s) gave 0.203 m over [10, 20] s against
+    the 0.2 m bound. The envelope bounds a drift per channel (1 cm/s), so repeats of a kind on
+    a channel are no longer drawn; one drift at the bound gives 0.136 m."""
+    from hypothesis import find
+
+    env = ENVELOPES["assumption-2"]
+    assert env.one_per_kind_and_channel
+    for i in range(300):
+        _, _, sched, _ = sample_case(3, i, env)
+        keys = [(f.kind, f.channel) for f in sched.sensor]
+        assert len(keys) == len(set(keys))
+    with pytest.raises(Exception, match="No examples found"):
+        find(hs.fault_schedules("assumption-2"),
+             lambda s: len({(f.kind, f.channel) for f in s.sensor}) < len(s.sensor))
+    traj = {"type": "figure_eight", "ax": 8.0, "ay": 4.0, "y0": 0.0, "omega": 0.09375}
+    one = Case(0, "ftc-fixed", traj, (0.0, 0.0, 0.7853981633974483),
+               {"sensor": [{"kind": "drift", "channel": "x", "start": 5.0, "rate": 0.01}],
+                "actuator": []}, 0, 20.0, "assumption-2")
+    v = evaluate(one, _ctrl("ftc-fixed"))
+    assert not _failed(v) and v.metrics["max_pos_err_ss_m"] <= STEADY_BOUND_M
