@@ -186,6 +186,13 @@ def magnitude(f: SensorFault | ActuatorFault) -> float:
     return math.inf if f.end is None else f.end - f.start
 
 
+#: Below this efficiency an actuator loss voids the flag promise while it acts. Found by the
+#: discovery run: a step to eta = 0.31 on the left motor at 3 s drives the loop to its torque
+#: limit and the residual tests raise false pose alarms (theta at 5.3 s); a 5 rad/s bias on
+#: omega_l at 6 s, at the IDENTIFIABLE threshold, was then flagged 2.0 s late (at eta >= 0.4,
+#: or a 7 rad/s bias, within 0.03 s). The false alarms themselves are an open FDI defect
+#: (docs/campaigns.md), recorded by a strict xfail.
+HEAVY_LOSS_ETA = 0.4
 #: Margin factor over the residual test's threshold (as in IDENTIFIABLE).
 TEST_MARGIN_FACTOR = 1.5
 
@@ -210,6 +217,9 @@ def identifiable(f: SensorFault, schedule: FaultSchedule | None = None,
         return True
     i = CHANNELS.index(f.channel)
     t0, t1 = f.start, f.start + FLAG_WITHIN_S
+    for a in schedule.actuator:   # a heavy actuator loss under way: see HEAVY_LOSS_ETA
+        if a.eta < HEAVY_LOSS_ETA and a.start < t1 and (a.end is None or a.end > t0):
+            return False
     var = 0.0
     for g in schedule.sensor:
         if g is f or g.kind != "noise" or g.channel != f.channel:

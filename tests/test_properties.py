@@ -16,6 +16,8 @@ under ``--hypothesis-profile=discovery``; printed at the end of the run.
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
@@ -24,7 +26,7 @@ from property_budget import count, examples  # noqa: E402,I001 - tests/ is on sy
 from firmware_model.controllers import make_controller
 from hil import strategies as hs
 from hil.campaign import STEADY_BOUND_M, Case, evaluate
-from hil.envelopes import ENVELOPES, sample_case
+from hil.envelopes import ENVELOPES, HEAVY_LOSS_ETA, sample_case
 from hil.faults import FaultSchedule, SensorFault
 
 pytestmark = pytest.mark.properties
@@ -143,8 +145,10 @@ def _identifiable_cases(draw):
         f = SensorFault("scale", ch, start, end, gain=1.0 + sign * draw(st.floats(0.5, 1.0)))
     # the identifiable fault first; the others of the case only after it was due
     others = [d for d in case.faults["sensor"] if d["start"] >= end]
+    # actuator losses as drawn, except the heavy ones the promise excludes (HEAVY_LOSS_ETA)
+    act = [a for a in case.faults["actuator"] if a["eta"] >= HEAVY_LOSS_ETA]
     faults = {"sensor": [FaultSchedule(sensor=(f,)).to_dict()["sensor"][0], *others],
-              "actuator": case.faults["actuator"]}
+              "actuator": act}
     return Case(0, "ftc-fixed", case.trajectory, case.initial_pose, faults, case.seed, 20.0,
                 "stress")
 
@@ -278,3 +282,43 @@ def test_regression_two_drifts_on_one_channel_leave_the_assumption2_envelope():
                 "actuator": []}, 0, 20.0, "assumption-2")
     v = evaluate(one, _ctrl("ftc-fixed"))
     assert not _failed(v) and v.metrics["max_pos_err_ss_m"] <= STEADY_BOUND_M
+
+
+_DISCOVERY_HEAVY_LOSS = Case(0, "ftc-fixed", {"type": "figure_eight", "ax": 9.4, "ay": 4.7,
+                                              "y0": 0.0, "omega": 0.08421877187003063},
+                             (0.0, 0.0, 0.7853981633974483),
+                             {"sensor": [{"kind": "bias", "channel": "omega_l", "start": 6.0,
+                                          "end": 8.0, "value": 5.0}],
+                              "actuator": [{"side": "left", "eta": 0.3125, "start": 3.0,
+                                            "ramp": 0.0}]}, 0, 20.0, "stress")
+
+
+def test_regression_heavy_actuator_loss_voids_the_flag_promise():
+    """Found by the discovery run: a left-motor step to eta = 0.31 at 3 s, then a 5 rad/s bias
+    on omega_l (6-8 s): flagged 2.0 s late. The promise now excludes faults under an actuator
+    loss below HEAVY_LOSS_ETA; with eta = 0.4 the same bias is flagged within 0.03 s."""
+    from hil.envelopes import identifiable
+
+    s = _DISCOVERY_HEAVY_LOSS.schedule
+    assert identifiable(s.sensor[0]) and not identifiable(s.sensor[0], s, (1.0,) * 5)
+    v = evaluate(_DISCOVERY_HEAVY_LOSS, _ctrl("ftc-fixed"))
+    assert v.properties["flagged"] is None
+    assert v.flag_times["omega_l"] > 6.0 + 1.0          # the late flag, as found
+    d = _DISCOVERY_HEAVY_LOSS.faults
+    milder = dataclasses.replace(_DISCOVERY_HEAVY_LOSS, faults={
+        "sensor": d["sensor"], "actuator": [{**d["actuator"][0], "eta": 0.4}]})
+    assert evaluate(milder, _ctrl("ftc-fixed")).properties["flagged"] is True
+
+
+@pytest.mark.xfail(strict=True, reason="open FDI defect: an actuator loss raises false pose "
+                   "and wheel alarms (docs/campaigns.md)")
+def test_an_actuator_loss_raises_no_false_alarm():
+    """Found with the case above: with any abrupt actuator loss (eta 0.8 to 0.31 at 3 s) and a
+    true omega_l bias at 6 s, the residual tests also flag x, y, theta and omega_r, which no
+    fault touched; without the loss only omega_l is flagged. A strict xfail: it fails as soon
+    as the FDI is fixed."""
+    d = _DISCOVERY_HEAVY_LOSS.faults
+    case = dataclasses.replace(_DISCOVERY_HEAVY_LOSS, faults={
+        "sensor": d["sensor"], "actuator": [{**d["actuator"][0], "eta": 0.8}]})
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert set(v.flag_times) - {"armed"} == {"omega_l"}, v.flag_times
