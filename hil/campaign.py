@@ -279,6 +279,26 @@ def _chunks(cases, size):
     return [cases[i:i + size] for i in range(0, len(cases), size)]
 
 
+class Collector:
+    """Verdicts as they come in, with ``progress(done, total)`` after each part."""
+
+    def __init__(self, total: int, progress=None):
+        self.results: list[Verdict] = []
+        self.done = 0
+        self.total = total
+        self.progress = progress
+
+    def tick(self, part: list[Verdict]) -> None:
+        self.results.extend(part)
+        self.done += len(part)
+        if self.progress is not None:
+            self.progress(self.done, self.total)
+
+    def sorted(self) -> list[Verdict]:
+        self.results.sort(key=lambda v: v.case.index)
+        return self.results
+
+
 def _evaluate_batched_chunk(cases: list[Case]) -> list[Verdict]:
     from hil.campaign_batch import evaluate_batched
 
@@ -304,16 +324,8 @@ def run_campaign(cases: list[Case], workers: int = 1, executor: str = "local",
         chunks, executor = _chunks(cases, max(1, per)), "local-batched"
     else:
         chunks = _chunks(cases, max(1, chunk))
-    results: list[Verdict] = []
-    done = 0
-
-    def tick(part):
-        nonlocal done
-        results.extend(part)
-        done += len(part)
-        if progress is not None:
-            progress(done, len(cases))
-
+    col = Collector(len(cases), progress)
+    tick = col.tick
     if executor == "dask":
         try:
             from dask.distributed import Client, LocalCluster, as_completed
@@ -355,8 +367,7 @@ def run_campaign(cases: list[Case], workers: int = 1, executor: str = "local",
                     tick(fut.result())
     else:
         raise ValueError(f"executor must be 'local', 'dask' or 'batched', got {executor!r}")
-    results.sort(key=lambda v: v.case.index)
-    return results
+    return col.sorted()
 
 
 # -- summaries --------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from hil.campaign import (
     PROPERTIES,
     STEADY_BOUND_M,
     Case,
+    Collector,
     Verdict,
     _flag_check,
     evaluate,
@@ -166,22 +167,14 @@ def evaluate_batched(cases: list[Case], batch_size: int = BATCH_SIZE,
             groups.setdefault((c.controller, c.duration), []).append(c)
         else:
             singles.append(c)
-    done = 0
-    results: list[Verdict] = []
-
-    def tick(part):
-        nonlocal done
-        results.extend(part)
-        done += len(part)
-        if progress is not None:
-            progress(done, len(cases))
-
+    col = Collector(len(cases), progress)
+    tick = col.tick
     for group in groups.values():
         for i in range(0, len(group), max(1, batch_size)):
             part = group[i:i + batch_size]
             n = len(part)
             inner = None if progress is None else (
-                lambda frac, n=n: progress(done + frac * n, len(cases)))
+                lambda frac, n=n: progress(col.done + frac * n, len(cases)))
             try:
                 verdicts = _run_one_batch(part, inner)
             except Exception:  # noqa: BLE001 - judged per case below
@@ -193,5 +186,4 @@ def evaluate_batched(cases: list[Case], batch_size: int = BATCH_SIZE,
         if c.controller not in ctrls:
             ctrls[c.controller] = make_controller(c.controller)
         tick([evaluate(c, ctrls[c.controller])])
-    results.sort(key=lambda v: v.case.index)
-    return results
+    return col.sorted()
