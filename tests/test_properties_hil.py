@@ -6,8 +6,8 @@
   machines, safe state) with random interleavings of sensor frames, corrupted and replayed
   frames, silences and acknowledges, and checks the E2E and safe-state invariants each scan;
 * loss of a sensor group ends in the safe state within the loss timeout (+ one scan), the
-  torque is zero after the ramp, and the controller recovers after the acknowledge
-  (closed loop over the virtual bus, ftc-fixed).
+  torque is zero after the ramp, and the controller recovers after the acknowledge: 8 s
+  later the error is below 0.2 m (closed loop over the virtual bus, ftc-fixed).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 from property_budget import count, examples  # noqa: E402,I001 - tests/ is on sys.path
@@ -235,14 +235,24 @@ def _silence(messages, on):
     return hook
 
 
+#: The error RECOVER_S after the acknowledge must be below RECOVER_M [m]. Found by the
+#: discovery run: GNSS silent at 2.21 s for 0.51 s (in E1's start-up, 0.83 m off), ack 0.36 s
+#: later: the error was still 0.57 m 3 s after the ack (the first bound asked for < 0.5 m
+#: then), 0.24 m after 4 s and 0.08 m after 8 s; the estimator re-converges as well as the
+#: loop. E1's own start-up, from 2 m, takes 3.2 s to 0.1 m.
+RECOVER_S, RECOVER_M = 8.0, 0.2
+
+
 @examples(6)
 @given(group=st.sampled_from(("gnss", "wheels")), t_off=st.integers(150, 250),
        length=st.integers(15, 80), ack_after=st.integers(5, 40))
+@example(group="gnss", t_off=221, length=51, ack_after=36)
 def test_sensor_group_loss_ends_in_safe_state_and_recovers_after_ack(group, t_off, length,
                                                                     ack_after):
     """Silence at t_off/100 s for length/100 s, ack ack_after/100 s after the restore:
     safe stop within 0.1 s + 1 scan, zero torque after the 0.5 s ramp, RUN after the ack,
-    and 3 s later the controller tracks again (error shrinking, torque not stuck at zero)."""
+    and RECOVER_S later the controller tracks again (error below RECOVER_M, torque not stuck
+    at zero)."""
     _count("safe state + ack")
     s = SafetyConfig()
     t0, t1 = t_off / 100.0, (t_off + length) / 100.0
@@ -250,7 +260,7 @@ def test_sensor_group_loss_ends_in_safe_state_and_recovers_after_ack(group, t_of
     msgs = GROUPS[group][0]
     ev = ((t0, _silence(msgs, True)), (t1, _silence(msgs, False)))
     res = run_hil(get_scenario("E1"), make_controller("ftc-fixed"), seed=1,
-                  duration=t_ack + 3.0, config=HilConfig(events=ev, acks=(t_ack,)))
+                  duration=t_ack + RECOVER_S, config=HilConfig(events=ev, acks=(t_ack,)))
     tr = res.run.trace
     t, modes = tr.t, tr.modes
     assert modes.max() >= Mode.SAFE_STOP
@@ -263,6 +273,5 @@ def test_sensor_group_loss_ends_in_safe_state_and_recovers_after_ack(group, t_of
     tail = t >= t_ack + 0.1
     assert np.all(modes[tail] == Mode.RUN)
     e = np.hypot(tr.state[:, 0] - tr.ref[:, 0], tr.state[:, 1] - tr.ref[:, 1])
-    k_ack = int(np.argmax(t >= t_ack))
     assert np.abs(tr.tau_cmd[tail]).max() > 1.0
-    assert e[-1] < max(0.5, e[k_ack]), (e[k_ack], e[-1])
+    assert e[-1] < RECOVER_M, (e[int(np.argmax(t >= t_ack))], e[-1])
