@@ -62,8 +62,12 @@ def test_c_equals_python_executor_on_random_rows(name):
                         max_size=8))
 def test_c_equals_python_executor_hypothesis(rows):
     count("executor == C, ftc")
-    prog = _prog("ftc")
-    exe, cprog = compile_program(prog), c_backend.compile_c(prog)
+    if "pair" not in _PROGS:   # compiled once; each example starts from power-on
+        prog = _prog("ftc")
+        _PROGS["pair"] = (compile_program(prog), c_backend.compile_c(prog))
+    exe, cprog = _PROGS["pair"]
+    exe.reset()
+    cprog.reset()
     for row in rows:
         _same(exe, cprog, row)
 
