@@ -192,6 +192,9 @@ def magnitude(f: SensorFault | ActuatorFault) -> float:
 #: omega_l at 6 s, at the IDENTIFIABLE threshold, was then flagged 2.0 s late (at eta >= 0.4,
 #: or a 7 rad/s bias, within 0.03 s). The false alarms themselves are an open FDI defect
 #: (docs/campaigns.md), recorded by a strict xfail.
+#: It is judged on the side's efficiency, the product of its losses (FaultSchedule.eta):
+#: the discovery run also found two left-motor losses of 0.47 each (0.22 together) and a
+#: wheel gain error at its threshold that went unflagged.
 HEAVY_LOSS_ETA = 0.4
 #: Margin factor over the residual test's threshold (as in IDENTIFIABLE).
 TEST_MARGIN_FACTOR = 1.5
@@ -217,8 +220,9 @@ def identifiable(f: SensorFault, schedule: FaultSchedule | None = None,
         return True
     i = CHANNELS.index(f.channel)
     t0, t1 = f.start, f.start + FLAG_WITHIN_S
-    for a in schedule.actuator:   # a heavy actuator loss under way: see HEAVY_LOSS_ETA
-        if a.eta < HEAVY_LOSS_ETA and a.start < t1 and (a.end is None or a.end > t0):
+    # a heavy actuator loss under way (the product over a side's faults): HEAVY_LOSS_ETA
+    for k in range(11):
+        if min(schedule.eta(t0 + (t1 - t0) * k / 10.0)) < HEAVY_LOSS_ETA:
             return False
     var = 0.0
     for g in schedule.sensor:
@@ -271,8 +275,10 @@ def sample_schedule(rng: np.random.Generator, env: Envelope) -> FaultSchedule:
         seen: set = set()
         sensor = [f for f in sensor
                   if (f.kind, f.channel) not in seen and not seen.add((f.kind, f.channel))]
-    return FaultSchedule(sensor=tuple(sensor),
-                         actuator=tuple(sample_actuator_fault(rng, env) for _ in range(na)))
+    act = [sample_actuator_fault(rng, env) for _ in range(na)]
+    sides: set = set()   # one loss per side: two would multiply below the envelope's floor
+    act = [a for a in act if a.side not in sides and not sides.add(a.side)]
+    return FaultSchedule(sensor=tuple(sensor), actuator=tuple(act))
 
 
 def sample_trajectory(rng: np.random.Generator, env: Envelope) -> Trajectory:

@@ -84,7 +84,7 @@ def fault_schedules(draw, envelope: str | Envelope = "stress"):
     sensor = draw(st.lists(sensor_faults(env), min_size=env.n_sensor[0],
                            max_size=env.n_sensor[1], unique_by=unique))
     act = draw(st.lists(actuator_faults(env), min_size=env.n_actuator[0],
-                        max_size=env.n_actuator[1]))
+                        max_size=env.n_actuator[1], unique_by=lambda a: a.side))
     return FaultSchedule(sensor=tuple(sensor), actuator=tuple(act))
 
 

@@ -322,3 +322,28 @@ def test_an_actuator_loss_raises_no_false_alarm():
         "sensor": d["sensor"], "actuator": [{**d["actuator"][0], "eta": 0.8}]})
     v = evaluate(case, _ctrl("ftc-fixed"))
     assert set(v.flag_times) - {"armed"} == {"omega_l"}, v.flag_times
+
+
+def test_regression_two_losses_on_one_side_compound():
+    """Found by the discovery run: two left-motor losses of 0.47 each (a step at 3 s and a
+    ramp from 7 s: 0.22 together), then a 0.5 wheel gain error on omega_l at 10.8 s, unflagged.
+    The heavy-loss exclusion now judges the side's product of losses, and the envelopes draw
+    at most one loss per side (two would multiply below the stated floor, eta = 0.3)."""
+    from hypothesis import find
+
+    from hil.envelopes import identifiable
+
+    sched = FaultSchedule.from_dict({
+        "sensor": [{"kind": "scale", "channel": "omega_l", "start": 10.803, "end": 12.803,
+                    "gain": 0.5}],
+        "actuator": [{"side": "left", "eta": 0.46875, "start": 3.0, "ramp": 0.0},
+                     {"side": "left", "eta": 0.46875, "start": 7.01,
+                      "ramp": 4.2930770200972415}]})
+    assert not identifiable(sched.sensor[0], sched, (1.0,) * 5)
+    for env in ENVELOPES.values():
+        for i in range(300):
+            _, _, s, _ = sample_case(5, i, env)
+            assert len({a.side for a in s.actuator}) == len(s.actuator)
+    with pytest.raises(Exception, match="No examples found"):
+        find(hs.fault_schedules("stress"),
+             lambda s: len({a.side for a in s.actuator}) < len(s.actuator))
