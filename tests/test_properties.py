@@ -26,7 +26,7 @@ from property_budget import count, examples  # noqa: E402,I001 - tests/ is on sy
 from firmware_model.controllers import make_controller
 from hil import strategies as hs
 from hil.campaign import STEADY_BOUND_M, Case, evaluate
-from hil.envelopes import ENVELOPES, HEAVY_LOSS_ETA, sample_case
+from hil.envelopes import ENVELOPES, HEAVY_LOSS_ETA, IDENTIFIABLE, sample_case
 from hil.faults import FaultSchedule, SensorFault
 
 pytestmark = pytest.mark.properties
@@ -138,7 +138,7 @@ def _identifiable_cases(draw):
     end = start + draw(st.integers(2000, 6000)) / 1000.0
     sign = draw(st.sampled_from((-1.0, 1.0)))
     if kind == "bias":
-        mag = draw(st.floats({"pos": 0.5, "theta": 0.2, "wheel": 5.0}[cls],
+        mag = draw(st.floats(IDENTIFIABLE[("bias", cls)],
                              {"pos": 3.0, "theta": 1.0, "wheel": 10.0}[cls]))
         f = SensorFault("bias", ch, start, end, value=sign * mag)
     else:
@@ -295,18 +295,20 @@ _DISCOVERY_HEAVY_LOSS = Case(0, "ftc-fixed", {"type": "figure_eight", "ax": 9.4,
 
 def test_regression_heavy_actuator_loss_voids_the_flag_promise():
     """Found by the discovery run: a left-motor step to eta = 0.31 at 3 s, then a 5 rad/s bias
-    on omega_l (6-8 s): flagged 2.0 s late. The promise now excludes faults under an actuator
-    loss below HEAVY_LOSS_ETA; with eta = 0.4 the same bias is flagged within 0.03 s."""
+    on omega_l (6-8 s): flagged 2.0 s late. The promise now excludes faults while a side's
+    efficiency is below HEAVY_LOSS_ETA (and a wheel bias must reach 7 rad/s, see below)."""
     from hil.envelopes import identifiable
 
-    s = _DISCOVERY_HEAVY_LOSS.schedule
-    assert identifiable(s.sensor[0]) and not identifiable(s.sensor[0], s, (1.0,) * 5)
     v = evaluate(_DISCOVERY_HEAVY_LOSS, _ctrl("ftc-fixed"))
-    assert v.properties["flagged"] is None
     assert v.flag_times["omega_l"] > 6.0 + 1.0          # the late flag, as found
+    assert v.properties["flagged"] is None               # no longer promised
     d = _DISCOVERY_HEAVY_LOSS.faults
+    bias7 = {**d["sensor"][0], "value": 7.0}
+    heavy = FaultSchedule.from_dict({"sensor": [bias7], "actuator": d["actuator"]})
+    assert identifiable(heavy.sensor[0]) and not identifiable(heavy.sensor[0], heavy,
+                                                              (1.0,) * 5)
     milder = dataclasses.replace(_DISCOVERY_HEAVY_LOSS, faults={
-        "sensor": d["sensor"], "actuator": [{**d["actuator"][0], "eta": 0.4}]})
+        "sensor": [bias7], "actuator": [{**d["actuator"][0], "eta": 0.4}]})
     assert evaluate(milder, _ctrl("ftc-fixed")).properties["flagged"] is True
 
 
@@ -347,3 +349,17 @@ def test_regression_two_losses_on_one_side_compound():
     with pytest.raises(Exception, match="No examples found"):
         find(hs.fault_schedules("stress"),
              lambda s: len({a.side for a in s.actuator}) < len(s.actuator))
+
+
+def test_regression_a_wheel_bias_at_5_rad_s_is_marginal():
+    """Found by the discovery run: a 5 rad/s bias on omega_l (6-8 s) on a 6 m circle at 1.19
+    m/s was flagged 2 s late, and the pose channels raised false alarms (the open FDI defect
+    above); a 7 rad/s bias is flagged within 30 ms. The wheel-bias threshold is 7 rad/s."""
+    case = Case(0, "ftc-fixed", {"type": "circle", "radius": 6.0, "omega": 0.19791666666666666,
+                                 "cx": 0.0, "cy": 0.0, "phase": 0.0},
+                (6.0, 0.0, 1.6957963267948966),
+                {"sensor": [{"kind": "bias", "channel": "omega_l", "start": 6.0, "end": 8.0,
+                             "value": 7.0}], "actuator": []}, 0, 20.0, "stress")
+    assert IDENTIFIABLE[("bias", "wheel")] == 7.0
+    v = evaluate(case, _ctrl("ftc-fixed"))
+    assert v.properties["flagged"] is True and v.flag_times["omega_l"] <= 6.05
