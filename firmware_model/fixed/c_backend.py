@@ -33,6 +33,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from firmware_model.fixed.executor import ProgramInspection
 from firmware_model.fixed.ir import Node, Op, Program, scale
 
 __all__ = ["c_source", "compile_c", "CProgram", "CBackendUnavailable", "c_compiler"]
@@ -224,8 +225,9 @@ def _build(src: str) -> Path:
     return out
 
 
-class CProgram:
-    """``executor.CompiledProgram``'s interface over the compiled C step (fixed mode only).
+class CProgram(ProgramInspection):
+    """``executor.CompiledProgram``'s interface over the compiled C step (fixed mode only; the
+    inspection methods are ``executor.ProgramInspection``'s).
 
     ``S``, ``F`` and ``O`` are ``ctypes`` arrays of ``int64`` (indexing gives ints, as the
     executor's lists do); ``step(inputs)`` copies the inputs into a preallocated array, calls
@@ -262,27 +264,6 @@ class CProgram:
         self.I[:self._n_in] = inputs
         self._fn(*self._args)
         return self.O
-
-    def flagged_sites(self) -> list[Node]:
-        return [n for n in self.prog.sites if self.F[n.site]]
-
-    def state_real(self, name: str) -> float:
-        st = next(s for s in self.prog.states if s.name == name)
-        v = self.S[st.index]
-        return float(bool(v)) if st.type.is_bool else v * 2.0**-st.type.frac
-
-    def set_state_real(self, name: str, value: float) -> None:
-        st = next(s for s in self.prog.states if s.name == name)
-        if st.type.is_bool:
-            self.S[st.index] = int(bool(value))
-        else:
-            raw = int(round(value * 2.0**st.type.frac))
-            self.S[st.index] = max(st.type.lo, min(st.type.hi, raw))
-
-    def output_real(self, k: int) -> float:
-        n = self.prog.outputs[k][1]
-        v = self.O[k]
-        return float(bool(v)) if n.is_bool else v * 2.0**-n.type.frac
 
 
 def compile_c(prog: Program) -> CProgram:

@@ -259,7 +259,41 @@ def python_source(prog: Program, mode: str = "fixed", trace: bool = False) -> st
     return _Emitter(prog, mode, trace).source()
 
 
-class CompiledProgram:
+class ProgramInspection:
+    """Reading a compiled program's storage in real units; shared by the Python executor and
+    the C back end (``c_backend.CProgram``), which both keep ``prog``, ``mode``, ``S``, ``F``
+    and ``O``."""
+
+    def flagged_sites(self) -> list[Node]:
+        """The saturation sites whose overflow bit has latched since the last reset."""
+        return [n for n in self.prog.sites if self.F[n.site]]
+
+    def state_real(self, name: str) -> float:
+        st = next(s for s in self.prog.states if s.name == name)
+        v = self.S[st.index]
+        if st.type.is_bool:
+            return float(bool(v))
+        return v * 2.0**-st.type.frac if self.mode == "fixed" else float(v)
+
+    def set_state_real(self, name: str, value: float) -> None:
+        st = next(s for s in self.prog.states if s.name == name)
+        if st.type.is_bool:
+            self.S[st.index] = bool(value)
+        elif self.mode == "fixed":
+            raw = int(round(value * 2.0**st.type.frac))
+            self.S[st.index] = max(st.type.lo, min(st.type.hi, raw))
+        else:
+            self.S[st.index] = float(value)
+
+    def output_real(self, k: int) -> float:
+        n = self.prog.outputs[k][1]
+        v = self.O[k]
+        if n.is_bool:
+            return float(bool(v))
+        return v * 2.0**-n.type.frac if self.mode == "fixed" else float(v)
+
+
+class CompiledProgram(ProgramInspection):
     """A program compiled to a Python step function over preallocated storage.
 
     ``step(inputs)`` takes the process-image inputs (a sequence, in ``prog.inputs`` order:
@@ -313,36 +347,6 @@ class CompiledProgram:
 
     def step(self, inputs):
         return self._step(inputs)
-
-    # -- inspection ------------------------------------------------------------------------
-    def flagged_sites(self) -> list[Node]:
-        """The saturation sites whose overflow bit has latched since the last reset."""
-        return [n for n in self.prog.sites if self.F[n.site]]
-
-    def state_real(self, name: str) -> float:
-        st = next(s for s in self.prog.states if s.name == name)
-        v = self.S[st.index]
-        if st.type.is_bool:
-            return float(bool(v))
-        return v * 2.0**-st.type.frac if self.mode == "fixed" else float(v)
-
-    def set_state_real(self, name: str, value: float) -> None:
-        st = next(s for s in self.prog.states if s.name == name)
-        if st.type.is_bool:
-            self.S[st.index] = bool(value)
-        elif self.mode == "fixed":
-            raw = int(round(value * 2.0**st.type.frac))
-            self.S[st.index] = max(st.type.lo, min(st.type.hi, raw))
-        else:
-            self.S[st.index] = float(value)
-
-    def output_real(self, k: int) -> float:
-        n = self.prog.outputs[k][1]
-        v = self.O[k]
-        if n.is_bool:
-            return float(bool(v))
-        return v * 2.0**-n.type.frac if self.mode == "fixed" else float(v)
-
 
 def compile_program(prog: Program, mode: str = "fixed", trace: bool = False) -> CompiledProgram:
     return CompiledProgram(prog, mode, trace)
