@@ -55,7 +55,7 @@ class H2Spec:
     #: Unknown-input intensities [per sqrt(s)]: velocity rows v_x, v_y, omega (m/s^2, rad/s^2),
     #: disturbance random walk on v_x, v_y, omega rows, slip / encoder offset random walk.
     q_velocity: tuple[float, float, float] = (1.0, 0.3, 2.0)
-    q_disturbance: tuple[float, float, float] = (0.3, 0.1, 0.3)
+    q_disturbance: tuple[float, float, float] = (0.3, 0.003, 0.3)
     q_wheel: tuple[float, float] = (0.2, 0.2)
     #: A small intensity on the kinematic rows keeps the LMI strictly feasible.
     q_kinematic: float = 1e-4

@@ -50,7 +50,9 @@ def tracking_metrics(t, state, ref, ref_heading, window) -> dict:
 
 def estimate_summary(res, ctrl) -> dict:
     """What a controller with estimates adds to the JSON: eta_hat_mean over 60-120 s (or the
-    second half of a shorter run) and the fault flags with the time each was first raised."""
+    second half of a shorter run), the position estimation error over the steady window
+    (``max_est_err_ss_m``, ``rms_est_err_ss_m``) and the fault flags with the time each was
+    first raised."""
     est = res.trace.estimates
     out = {}
     if "eta_hat" in est:
@@ -58,6 +60,16 @@ def estimate_summary(res, ctrl) -> dict:
         lo = 60.0 if t[-1] > 60.0 else 0.5 * t[-1]
         m = t >= lo
         out["eta_hat_mean"] = [float(v) for v in est["eta_hat"][m].mean(axis=0)]
+    if "x_hat" in est and "window_s" in res.metrics:
+        # the position estimate against the true plant position over the steady window
+        # (MODEL.md §6 "estimator errors")
+        t = res.trace.t
+        lo, hi = res.metrics["window_s"]
+        m = (t >= lo - 1e-9) & (t <= hi + 1e-9)
+        e = position_error(est["x_hat"][m, :2], res.trace.state[m, :2])
+        if e.size and np.all(np.isfinite(e)):
+            out["max_est_err_ss_m"] = float(np.max(e))
+            out["rms_est_err_ss_m"] = float(np.sqrt(np.mean(e ** 2)))
     if hasattr(ctrl, "flag_times"):
         out["fault_flags"] = dict(ctrl.flag_times)
     return out

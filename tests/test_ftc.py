@@ -46,21 +46,21 @@ def test_e2_e3_rms_below_6_cm(runs, scenario, seed):
     assert runs[(scenario, "ftc", seed)]["rms_pos_err_ss_m"] < 0.06
 
 
-# The target max < 0.15 m holds for seeds 0, 1, 3, 4 and is missed on seed 2 (0.175 m on E2,
-# 0.177 m on E3: an estimation-error excursion of 0.11 m plus the loop's reaction to it). The
-# strict xfail records the miss and fails as soon as the target is met, so it cannot rot.
-_MAX_MISSED = pytest.mark.xfail(strict=True, reason="seed 2 peaks at 0.175-0.177 m (issue 3)")
-
-
+# Until the lateral disturbance intensity of the H2 design was revised (docs/synthesis.md §4),
+# seed 2 peaked at 0.175 m (E2) and 0.177 m (E3); it is now 0.118 m / 0.120 m at worst.
 @pytest.mark.parametrize("scenario", ["E2", "E3"])
-@pytest.mark.parametrize("seed", [0, 1, pytest.param(2, marks=_MAX_MISSED), 3, 4])
+@pytest.mark.parametrize("seed", SEEDS)
 def test_e2_e3_max_below_15_cm(runs, scenario, seed):
     assert runs[(scenario, "ftc", seed)]["max_pos_err_ss_m"] < 0.15
 
 
 @pytest.mark.parametrize("scenario", ["E2", "E3"])
-def test_e2_e3_max_below_18_cm_for_every_seed(runs, scenario):
-    assert max(runs[(scenario, "ftc", k)]["max_pos_err_ss_m"] for k in SEEDS) < 0.18
+def test_position_estimate_is_near_the_kalman_floor(runs, scenario):
+    # MODEL.md §6: at this noise level an EKF estimates position to about 0.04 m RMS and
+    # 0.10 m max; the observer hierarchy's estimate, against the true plant position
+    worst_rms = max(runs[(scenario, "ftc", k)]["rms_est_err_ss_m"] for k in SEEDS)
+    worst_max = max(runs[(scenario, "ftc", k)]["max_est_err_ss_m"] for k in SEEDS)
+    assert worst_rms < 0.05 and worst_max < 0.12
 
 
 @pytest.mark.parametrize("scenario", ["E2", "E3", "E4"])
