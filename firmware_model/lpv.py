@@ -35,6 +35,7 @@ __all__ = [
     "Scheduling",
     "scheduling",
     "friction_slope",
+    "friction_stiffness",
     "state_matrix",
     "body_state_matrix",
     "input_matrix",
@@ -91,6 +92,27 @@ def friction_slope(veh: Vehicle, v_track: float) -> float:
     """
     den = abs(v_track) + veh.eps_friction
     return veh.rolling_force * veh.eps_friction / (den * den)
+
+
+def friction_stiffness(veh: Vehicle, vx: float, w: float) -> tuple[float, float, float]:
+    """The friction parts of the diagonal of A(rho) on the v_x, v_y, omega rows, negated [1/s].
+
+    With v_L, v_R = v_x -+ (B/2) omega, d_S = |v_S| + eps and phi'(v) = F0 eps / d^2
+    (``friction_slope``):
+
+        D_vx = (phi'(v_L) + phi'(v_R)) / M                 (a44's friction part)
+        D_vy = F0 (1/d_L + 1/d_R) / M                      (a55's friction part)
+        D_w  = (B/2)^2 (phi'(v_L) + phi'(v_R)) / I          (a66's friction part)
+
+    They are what makes the observer stiff near standstill (294 1/s on v_x and v_y with both
+    tracks at rest); the observer's one-step update divides its velocity increments by
+    1 + h D (``reference.observers``, a linearly implicit step on these terms only).
+    """
+    hB, eps, F0 = veh.half_B, veh.eps_friction, veh.rolling_force
+    iL = 1.0 / (abs(vx - hB * w) + eps)
+    iR = 1.0 / (abs(vx + hB * w) + eps)
+    slope = F0 * eps * (iL * iL + iR * iR)
+    return slope / veh.M, F0 * (iL + iR) / veh.M, hB * hB * slope / veh.I
 
 
 def _dynamics_partials(veh: Vehicle, vx: float, vy: float, w: float, side_slip: bool):

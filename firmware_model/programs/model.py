@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from firmware_model.fixed.dsl import ProgramBuilder, Sig, bound, divide, maximum, select, sqrt
 
-__all__ = ["nominal_rhs", "nominal_rhs_actuated", "friction"]
+__all__ = ["nominal_rhs", "nominal_rhs_actuated", "friction", "implicit_reductions"]
 
 RATIO_MAX = 10.0
 
@@ -32,6 +32,32 @@ def friction(p: ProgramBuilder, veh, vx: Sig, vy: Sig, w: Sig):
     diff_gv = (rR - rL) * p.const(F0)
     g_vy = (iL + iR) * vy * p.const(F0)
     return sum_gv, diff_gv, g_vy
+
+
+def implicit_reductions(p: ProgramBuilder, veh, vx: Sig, w: Sig, h: float):
+    """g = h D / (1 + h D) = 1 - 1 / (1 + h D) for the v_x, v_y, omega rows, with
+    D = ``lpv.friction_stiffness`` (the observer's linearly implicit friction step: the
+    increment becomes inc - g inc). 1 / d_S is the same node as in ``friction`` (shared when
+    the program is built); the divisors are >= 1, the quotients in [0, 1).
+
+    Why g and not the factor 1 / (1 + h D): a product of two signals keeps about 15 bits of
+    each, so inc x factor truncated the velocity increment to 15 bits of its range every scan
+    (measured: eta_hat 0.95 / 0.64 on E3 against 1.0 / 0.6). g is about 3e-4 while the
+    vehicle moves, so the same truncation in g x inc is 3e-4 of that."""
+    hB, eps, F0 = veh.half_B, veh.eps_friction, veh.rolling_force
+    dL = abs(vx - w * p.const(hB)) + p.const(eps)
+    dR = abs(vx + w * p.const(hB)) + p.const(eps)
+    iL = divide(p.const(1.0), dL, 0.0, 1.01 / eps)
+    iR = divide(p.const(1.0), dR, 0.0, 1.01 / eps)
+    # h F0 eps / d^2 = (h F0 eps) i^2, formed as i (i eps) so that no 1/eps^2 range appears
+    ieL = iL * p.const(eps)
+    ieR = iR * p.const(eps)
+    slope_h = (iL * ieL + iR * ieR) * p.const(h * F0)          # h (phi'_L + phi'_R)
+    one = p.const(1.0)
+    k = (slope_h * p.const(1.0 / veh.M),
+         (iL + iR) * p.const(h * F0 / veh.M),
+         slope_h * p.const(hB * hB / veh.I))
+    return [divide(ki, one + ki, 0.0, 1.0) for ki in k]
 
 
 def _side_slip(p: ProgramBuilder, veh, vx: Sig, vy: Sig, w: Sig):

@@ -7,9 +7,10 @@ four weights per entry.
 
 ``observer_block`` mirrors ``firmware_model.reference.observers.ObserverHierarchy.step``
 (MODEL.md §4 with the decisions of that module): the output error in the body frame, the
-dead-zoned dual-power sliding term once per scan, then ``substeps`` explicit Euler steps of
+dead-zoned dual-power sliding term once per scan, then ``substeps`` (1) Euler steps of
 x' = f(x, eta u) + d + L_x (e + v), d' = L_d (e + v), f_w' = L_w (e + v) with the scan's
-measurement held.
+measurement held, the velocity rows' increments scaled by 1 / (1 + h D) (the linearly
+implicit friction step, ``model.implicit_reductions``).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from firmware_model.fixed.dsl import (
     to_int,
 )
 from firmware_model.fixed.mathlib import PI, sin_cos, wrap
-from firmware_model.programs.model import nominal_rhs
+from firmware_model.programs.model import implicit_reductions, nominal_rhs
 
 __all__ = ["gain_schedule_block", "observer_block", "output_error", "RANGES"]
 
@@ -155,7 +156,9 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
     h = T / n
     Rx, Rd, Rw = RANGES["x"], RANGES["d"], RANGES["f_w"]
     with p.block("ObserverHierarchy", doc="state, disturbance and wheel-speed-fault "
-                 f"observers (augmented-state UIO), {n} Euler sub-steps per scan",
+                 "observers (augmented-state UIO), "
+                 + (f"{n} Euler sub-steps per scan" if n > 1 else "one Euler step per scan")
+                 + (", friction terms linearly implicit" if og.implicit_friction else ""),
                  source=SRC, equations="MODEL.md §4 (observers), §7 (discrete time)"):
         x = list(x)
         d = list(d)
@@ -173,12 +176,16 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
                   for r in range(6)]
             f = nominal_rhs(p, veh, x, u_eff, c, s)
             dd = [f[3 + r] + d[r] for r in range(3)]
+            inc = [dd[r] * p.const(h) + dx[3 + r] for r in range(3)]
+            if og.implicit_friction:
+                g = implicit_reductions(p, veh, x[3], x[5], h)
+                inc = [inc[r] - inc[r] * g[r] for r in range(3)]
             xn = [x[0] + f[0] * p.const(h) + c * dx[0] - s * dx[1],
                   x[1] + f[1] * p.const(h) + s * dx[0] + c * dx[1],
                   x[2] + f[2] * p.const(h) + dx[2],
-                  x[3] + dd[0] * p.const(h) + dx[3],
-                  x[4] + dd[1] * p.const(h) + dx[4],
-                  x[5] + dd[2] * p.const(h) + dx[5]]
+                  x[3] + inc[0],
+                  x[4] + inc[1],
+                  x[5] + inc[2]]
             lim = (Rx[0], Rx[1], PI + 0.5, Rx[3], Rx[4], Rx[5])
             x = [xn[r].clamp(-lim[r], lim[r]) for r in range(6)]
             d = [(d[r] + _matvec(p, Ld[3 + r], ev) * p.const(h)).clamp(-Rd[r], Rd[r])

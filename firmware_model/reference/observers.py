@@ -35,9 +35,14 @@ Where the observers deviate from the printed equations, and why (docs/model.md):
   Euler on the 3/2 power diverges for large errors, MODEL.md §7: unbounded, one 5-sigma noise
   sample on a wheel channel blew the estimate up within 5 periods).
 
-Discrete time: the continuous observer is integrated over the period in ``substeps`` explicit
-Euler steps with the period's measurement held (the friction regularisation makes it stiff near
-standstill, 294 1/s; see ``step``).
+Discrete time: one step per period (``substeps`` = 1), explicit Euler except on the friction
+parts of the velocity rows' diagonal, which are taken linearly implicitly: the v_x, v_y, omega
+increments are divided by 1 + h D (``lpv.friction_stiffness``). The friction regularisation
+makes the observer stiff near standstill (294 1/s): the explicit map I + h (A - L C) then has
+spectral radius 2.35 at h = 10 ms with both tracks at rest, and the semi-implicit map stays
+inside the unit circle at every grid node, at 300 random interior points and at 24 near-rest
+points (``tests/test_observers_discrete.py``). Until this decision the observer took five
+explicit sub-steps of 2 ms, which cost half of the S7-1200 scan (docs/firmware.md).
 """
 
 from __future__ import annotations
@@ -48,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.interface import wrap_angle
-from firmware_model.lpv import nominal_rhs
+from firmware_model.lpv import friction_stiffness, nominal_rhs
 from firmware_model.params import Params
 from firmware_model.reference.sliding_mode import dual_power
 
@@ -73,7 +78,10 @@ class ObserverGains:
     int_limit: float = 5.0
     #: Bound of the sliding term relative to the output error it acts on.
     bound: float = 1.0
-    substeps: int = 5
+    #: Euler steps per period (the measurement held); 1 with the implicit friction step.
+    substeps: int = 1
+    #: Divide the velocity rows' increments by 1 + h D (``lpv.friction_stiffness``).
+    implicit_friction: bool = True
 
 
 class ObserverHierarchy:
@@ -159,13 +167,16 @@ class ObserverHierarchy:
         return v
 
     def step(self, y, valid, u_eff) -> None:
-        """One period: integrate the continuous observer over ``substeps`` Euler steps with the
+        """One period: ``substeps`` Euler steps (default 1) of the continuous observer with the
         period's measurement held (zero-order hold) and last period's torques.
 
-        Why sub-steps for the correction too: at standstill the friction slope makes the
-        observer's closed loop stiff (h |lambda|max = 3.4 at h = 10 ms for the H2 tables, more
-        than explicit Euler's limit of 2); at h = 2 ms it is 0.7. The gains are interpolated
-        and the sliding term computed once per period.
+        At standstill the friction slope makes the observer's closed loop stiff (|lambda|max
+        = 335 1/s for the H2 tables, so h |lambda| = 3.3 at h = 10 ms, beyond explicit Euler's
+        limit of 2). With ``implicit_friction`` the velocity rows are updated as
+        x+ = x + h (f + d + L (e + v)) / (1 + h D), D the friction part of the row's diagonal
+        (a linearly implicit Euler step on that term alone), which is stable for any h on
+        it; without it, five sub-steps of 2 ms were needed. The gains are interpolated and the
+        sliding term computed once per period.
         """
         g = self.g
         n = g.substeps
@@ -184,11 +195,17 @@ class ObserverHierarchy:
             x = self.x
             c, s_ = math.cos(x[2]), math.sin(x[2])
             f = nominal_rhs(veh, x, u_eff) + self.d
-            x = x + h * f
-            x[0] += c * dx[0] - s_ * dx[1]
-            x[1] += s_ * dx[0] + c * dx[1]
-            x[2:6] += dx[2:6]
-            self.x = x
+            inc = h * f
+            inc[0] += c * dx[0] - s_ * dx[1]
+            inc[1] += s_ * dx[0] + c * dx[1]
+            inc[2:6] += dx[2:6]
+            if g.implicit_friction:
+                D = friction_stiffness(veh, x[3], x[5])
+                for r in range(3):
+                    # inc / (1 + h D), written as the program forms it (inc - g inc)
+                    g_r = h * D[r] / (1.0 + h * D[r])
+                    inc[3 + r] -= g_r * inc[3 + r]
+            self.x = x + inc
             self.d = self.d + h * (Ld @ ev)
             self.f_w = self.f_w + h * (Lw @ ev)
         self.x[2] = wrap_angle(self.x[2])

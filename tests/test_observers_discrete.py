@@ -1,0 +1,80 @@
+"""The observer's one-step discretisation (reference/observers.py, MODEL.md §7).
+
+One explicit Euler step per 10 ms scan is unstable near standstill (the friction slope makes
+the closed observer stiff); dividing the velocity rows' increments by 1 + h D, D the friction
+part of their diagonal (``lpv.friction_stiffness``), keeps the linearised one-step map inside
+the unit circle wherever the continuous observer is stable.
+"""
+
+import numpy as np
+import pytest
+
+from firmware_model import lpv
+from firmware_model.gains import load_gains
+from firmware_model.params import DEFAULT
+from firmware_model.reference.observers import ObserverGains
+from firmware_model.synthesis_h2 import augmented_model
+
+VEH = DEFAULT.vehicle
+H = DEFAULT.timing.controller_period
+
+
+def _points():
+    gs = load_gains()
+    rng = np.random.default_rng(7)
+    pts = [(float(v), float(w)) for v in gs.vx_axis for w in gs.omega_axis]
+    pts += [(float(rng.uniform(-2, 2)), float(rng.uniform(-1, 1))) for _ in range(300)]
+    pts += [(v, w) for v in (0.0, 0.005, 0.01, 0.02, 0.05, 0.1) for w in (0.0, 0.01, 0.05, 0.1)]
+    return gs, pts
+
+
+def _maps(gs, vx, w):
+    g = gs.interpolate(vx, w)
+    A, C = augmented_model(VEH, vx, w)
+    L = np.vstack([g["L_x"], g["L_d"][3:6], g["L_w"]])
+    explicit = np.eye(11) + H * (A - L @ C)
+    D = np.zeros(11)
+    D[3:6] = lpv.friction_stiffness(VEH, vx, w)
+    semi = explicit.copy()
+    semi[3:6] -= (H * D[3:6] / (1.0 + H * D[3:6]))[:, None] * (semi[3:6] - np.eye(11)[3:6])
+    return explicit, semi, A - L @ C
+
+
+def _radius(M):
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def test_one_explicit_step_is_unstable_at_standstill():
+    gs, _ = _points()
+    explicit, semi, _ = _maps(gs, 0.0, 0.0)
+    assert _radius(explicit) > 2.0          # measured 2.35: why the implicit friction step
+    assert _radius(semi) < 1.0
+
+
+def test_the_semi_implicit_step_is_stable_wherever_the_continuous_observer_is():
+    gs, pts = _points()
+    worst = 0.0
+    for vx, w in pts:
+        _, semi, Acl = _maps(gs, vx, w)
+        assert np.max(np.linalg.eigvals(Acl).real) < 0.0, (vx, w)
+        worst = max(worst, _radius(semi))
+    assert worst < 1.0
+
+
+@pytest.mark.parametrize("vx,w", [(0.0, 0.0), (0.3, 0.1), (1.0, -0.5), (-1.5, 0.9)])
+def test_friction_stiffness_is_the_friction_part_of_the_diagonal(vx, w):
+    D = lpv.friction_stiffness(VEH, vx, w)
+    hB, eps, F0 = VEH.half_B, VEH.eps_friction, VEH.rolling_force
+    pL = lpv.friction_slope(VEH, vx - hB * w)
+    pR = lpv.friction_slope(VEH, vx + hB * w)
+    lat = F0 * (1 / (abs(vx - hB * w) + eps) + 1 / (abs(vx + hB * w) + eps)) / VEH.M
+    assert D == pytest.approx(((pL + pR) / VEH.M, lat, hB * hB * (pL + pR) / VEH.I), rel=1e-12)
+    # with no side slip and v_y = 0 they are exactly minus the Jacobian's diagonal entries
+    A = lpv.state_matrix(VEH, lpv.scheduling((0.0, 0.0, 0.0, vx, 0.0, w)), side_slip=False)
+    assert -A[3, 3] == pytest.approx(D[0], rel=1e-9)
+    assert -A[5, 5] == pytest.approx(D[2], rel=1e-9)
+
+
+def test_the_defaults_are_one_step_with_the_implicit_friction():
+    og = ObserverGains()
+    assert og.substeps == 1 and og.implicit_friction
