@@ -7,8 +7,11 @@ It prints, per intensity and scenario, the worst and mean max position error and
 RMS over the steady window, the worst position estimation error, and the slowest mode of the
 interpolated tables. This is the measurement behind the decision in docs/synthesis.md §4.
 
-    python -m benchmarks.sweep_h2_lateral [--q 0.1,0.03,0.01,0.003] [--seeds 5]
+    python -m benchmarks.sweep_h2_lateral [--q 0.1,0.03,0.01,0.003] [--leak L] [--seeds 5]
         [--scenarios E1,E2,E3,E4] [--workers 2] [--json]
+
+``--leak`` is the lateral disturbance's leak [1/s] (default: the committed design's); the
+table in docs/synthesis.md §4 was measured with ``--leak 0`` before the leak existed.
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 
-def _tables(q_lateral: float):
+def _tables(q_lateral: float, leak: float | None = None):
     from firmware_model.gains import load_gains
     from firmware_model.params import DEFAULT
     from firmware_model.synthesis_h2 import H2Spec, h2_tables
@@ -32,9 +35,13 @@ def _tables(q_lateral: float):
     gs = load_gains()
     base = H2Spec()
     q = (base.q_disturbance[0], q_lateral, base.q_disturbance[2])
-    tabs, rep = h2_tables(DEFAULT, dataclasses.replace(base, q_disturbance=q), gs.vx_axis,
-                          gs.omega_axis)
-    return dataclasses.replace(gs, tables={**gs.tables, **tabs}), rep
+    spec = dataclasses.replace(base, q_disturbance=q)
+    if leak is not None:
+        spec = dataclasses.replace(spec, leak_disturbance=(0.0, leak, 0.0))
+    tabs, rep = h2_tables(DEFAULT, spec, gs.vx_axis, gs.omega_axis)
+    h2 = {**gs.spec.get("h2", {}), **spec.to_dict()}
+    return dataclasses.replace(gs, tables={**gs.tables, **tabs},
+                               spec={**gs.spec, "h2": h2}), rep
 
 
 def _run(job):
@@ -48,7 +55,8 @@ def _run(job):
     with open(path, "rb") as fh:
         gs = pickle.load(fh)
     base = make_controller("ftc")  # the committed tuned gains and efficiency gain
-    ctrl = FTC(params=base.params, gains=base.gains, observer_gains=base.observer_gains,
+    og = dataclasses.replace(base.observer_gains, d_leak=gs.disturbance_leak)
+    ctrl = FTC(params=base.params, gains=base.gains, observer_gains=og,
                efficiency_gains=base.efficiency_gains, gain_table=gs.interpolate)
     res = run(get_scenario(scenario), ctrl, seed=seed)
     return scenario, seed, {**res.metrics, **estimate_summary(res, ctrl)}
@@ -57,6 +65,7 @@ def _run(job):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--q", default="0.1,0.03,0.01,0.003")
+    ap.add_argument("--leak", type=float, default=None)
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--scenarios", default="E1,E2,E3,E4")
     ap.add_argument("--workers", type=int, default=2)
@@ -66,7 +75,7 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(a.workers) as pool:
         for q in (float(v) for v in a.q.split(",")):
-            gs, rep = _tables(q)
+            gs, rep = _tables(q, a.leak)
             path = os.path.join(tmp, f"gains_{q}.pkl")
             with open(path, "wb") as fh:
                 pickle.dump(gs, fh)

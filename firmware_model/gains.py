@@ -150,6 +150,13 @@ class GainSet:
         """First 16 hex digits of ``content_hash``: what generated code cites in its header."""
         return self.content_hash[:16]
 
+    @property
+    def disturbance_leak(self) -> tuple[float, float, float]:
+        """The disturbance states' leak [1/s] the H2 tables were designed with (v_x, v_y,
+        omega rows; ``H2Spec.leak_disturbance``); the observer must integrate the same."""
+        leak = self.spec.get("h2", {}).get("leak_disturbance", (0.0, 0.0, 0.0))
+        return tuple(float(v) for v in leak)
+
     def interpolate(self, v_x: float, omega: float) -> dict[str, np.ndarray]:
         """Body-frame gains at (v_x, omega): bilinear in the table, clamped to the grid box.
 

@@ -56,6 +56,10 @@ class H2Spec:
     #: disturbance random walk on v_x, v_y, omega rows, slip / encoder offset random walk.
     q_velocity: tuple[float, float, float] = (1.0, 0.3, 2.0)
     q_disturbance: tuple[float, float, float] = (0.3, 0.003, 0.3)
+    #: Leak [1/s] of the disturbance states on the v_x, v_y, omega rows: d' = -leak d + w, a
+    #: first-order Gauss-Markov model instead of a random walk (docs/synthesis.md §4). The
+    #: observer integrates the same leak (``ObserverGains.d_leak``, read from the gain file).
+    leak_disturbance: tuple[float, float, float] = (0.0, 0.05, 0.0)
     q_wheel: tuple[float, float] = (0.2, 0.2)
     #: A small intensity on the kinematic rows keeps the LMI strictly feasible.
     q_kinematic: float = 1e-4
@@ -65,12 +69,16 @@ class H2Spec:
 
 
 def augmented_model(veh: Vehicle, v_x: float, omega: float, v_y: float = 0.0,
-                    side_slip: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """(A_z, C_z) of the augmented body-frame model at one scheduling point."""
+                    side_slip: bool = True,
+                    leak: tuple[float, float, float] = (0.0, 0.0, 0.0)
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """(A_z, C_z) of the augmented body-frame model at one scheduling point; ``leak`` [1/s]
+    on the disturbance states (``H2Spec.leak_disturbance``)."""
     A = np.zeros((N_Z, N_Z))
     A[:6, :6] = lpv.body_state_matrix(veh, v_x, v_y, omega, side_slip=side_slip)
     for j, row in enumerate((3, 4, 5)):
         A[row, 6 + j] = 1.0
+        A[6 + j, 6 + j] = -float(leak[j])
     C = np.zeros((5, N_Z))
     C[:, :6] = lpv.output_matrix(veh)
     C[3, 9] = 1.0
@@ -128,7 +136,8 @@ def h2_tables(params: Params, spec: H2Spec, vx_axis, w_axis, side_slip: bool = T
     decay = np.zeros((nv, nw))
     for i, vx in enumerate(vx_axis):
         for j, w in enumerate(w_axis):
-            A, C = augmented_model(veh, float(vx), float(w), side_slip=side_slip)
+            A, C = augmented_model(veh, float(vx), float(w), side_slip=side_slip,
+                                   leak=spec.leak_disturbance)
             L, _, status = h2_gain(A, C, G, R)
             if L is None:
                 raise InfeasibleLMIError("h2", {"v_x": float(vx), "omega": float(w)}, status)
@@ -144,7 +153,8 @@ def h2_tables(params: Params, spec: H2Spec, vx_axis, w_axis, side_slip: bool = T
     for _ in range(n_interior):
         vx = float(rng.uniform(vx_axis[0], vx_axis[-1]))
         w = float(rng.uniform(w_axis[0], w_axis[-1]))
-        A, C = augmented_model(veh, vx, w, side_slip=side_slip)
+        A, C = augmented_model(veh, vx, w, side_slip=side_slip,
+                               leak=spec.leak_disturbance)
         L = np.vstack([interpolate_table(L_x, vx_axis, w_axis, vx, w),
                        interpolate_table(L_d, vx_axis, w_axis, vx, w)[3:6],
                        interpolate_table(L_w, vx_axis, w_axis, vx, w)])

@@ -94,6 +94,18 @@ def test_s7_1200_fixed_point_tracks_like_the_float_controller_on_e3():
     assert ctrl.saturations() == []
 
 
+def test_torque_does_not_chatter_on_e1():
+    """docs/ftc.md §5: omega_r is low-passed, so the reference point's quantisation (Q20 in the
+    process image) and the 15-bit atan2 no longer reach the torque differentiated three times.
+    Scan-to-scan standard deviation of the torque over 10-30 s of E1 (measured: 26 N m
+    without the filter)."""
+    import numpy as np
+
+    res = run(get_scenario("E1"), make_controller("ftc-fixed"), seed=0, duration=30.0)
+    w = res.trace.t >= 10.0
+    assert float(np.std(np.diff(res.trace.tau_cmd[w], axis=0))) < 6.0
+
+
 def test_budget_json_and_exit_status(capsys):
     rc = main(["budget", "--target", "s7-1200", "--json"])
     out = json.loads(capsys.readouterr().out)

@@ -30,7 +30,7 @@ def _points():
 
 def _maps(gs, vx, w):
     g = gs.interpolate(vx, w)
-    A, C = augmented_model(VEH, vx, w)
+    A, C = augmented_model(VEH, vx, w, leak=gs.disturbance_leak)
     L = np.vstack([g["L_x"], g["L_d"][3:6], g["L_w"]])
     explicit = np.eye(11) + H * (A - L @ C)
     D = np.zeros(11)
@@ -78,3 +78,23 @@ def test_friction_stiffness_is_the_friction_part_of_the_diagonal(vx, w):
 def test_the_defaults_are_one_step_with_the_implicit_friction():
     og = ObserverGains()
     assert og.substeps == 1 and og.implicit_friction
+
+
+def test_the_controllers_integrate_the_leak_the_tables_were_designed_with():
+    from firmware_model.controllers import make_controller
+    from firmware_model.programs.registry import build_program
+
+    gs = load_gains()
+    assert gs.disturbance_leak == (0.0, 0.05, 0.0)
+    assert make_controller("ftc").obs.g.d_leak == gs.disturbance_leak
+    import dataclasses
+
+    from firmware_model.programs import ftc as ftc_program
+    from firmware_model.programs.registry import program_gains
+
+    no_leak = dataclasses.replace(gs, spec={**gs.spec, "h2": {**gs.spec["h2"],
+                                                             "leak_disturbance": [0, 0, 0]}})
+    assert no_leak.disturbance_leak == (0.0, 0.0, 0.0)
+    leaky = build_program("ftc").text()
+    plain = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=no_leak).text()
+    assert leaky != plain   # the program reads the leak from the gain file

@@ -300,7 +300,11 @@ def test_regression_heavy_actuator_loss_voids_the_flag_promise():
     from hil.envelopes import identifiable
 
     v = evaluate(_DISCOVERY_HEAVY_LOSS, _ctrl("ftc-fixed"))
-    assert v.flag_times["omega_l"] > 6.0 + 1.0          # the late flag, as found
+    # as found: flagged 2 s late; with the one-step observer and the omega_r filter the heavy
+    # loss itself raises a false omega_l flag at 3.19 s (the open FDI defect, docs/campaigns.md
+    # item 8): either way not the prompt flag the property would promise
+    t = v.flag_times["omega_l"]
+    assert not 6.0 <= t <= 6.0 + 1.0, t
     assert v.properties["flagged"] is None               # no longer promised
     d = _DISCOVERY_HEAVY_LOSS.faults
     bias7 = {**d["sensor"][0], "value": 7.0}

@@ -194,7 +194,7 @@ def test_constant_gains(committed):
 
 
 def _h2_closed_loop(gs, vx, w, vy=0.0):
-    A, C = H2.augmented_model(VEH, vx, w, v_y=vy)
+    A, C = H2.augmented_model(VEH, vx, w, v_y=vy, leak=gs.disturbance_leak)
     g = gs.interpolate(vx, w)
     L = np.vstack([g["L_x"], g["L_d"][3:6], g["L_w"]])
     return A - L @ C

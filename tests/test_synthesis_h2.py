@@ -11,7 +11,7 @@ from firmware_model.synthesis_h2 import H2Spec, _noise_matrices, augmented_model
 
 @pytest.mark.parametrize("v_x, omega", [(1.0, 0.1), (-1.5, 0.5), (2.0, -1.0), (0.0, 0.0)])
 def test_h2_lmi_is_the_riccati_kalman_filter(v_x, omega):
-    A, C = augmented_model(DEFAULT.vehicle, v_x, omega)
+    A, C = augmented_model(DEFAULT.vehicle, v_x, omega, leak=H2Spec().leak_disturbance)
     G, R = _noise_matrices(H2Spec())
     L, P, status = h2_gain(A, C, G, R)
     assert status in ("optimal", "optimal_inaccurate")
@@ -34,7 +34,7 @@ def test_committed_tables_are_the_h2_gains_at_the_nodes():
     i, j = 6, 2  # v_x = 1 m/s, omega = 0
     vx, w = gs.vx_axis[i], gs.omega_axis[j]
     assert (vx, w) == (1.0, 0.0)
-    A, C = augmented_model(DEFAULT.vehicle, vx, w)
+    A, C = augmented_model(DEFAULT.vehicle, vx, w, leak=gs.disturbance_leak)
     G, R = _noise_matrices(H2Spec(**{k: tuple(v) if isinstance(v, list) else v
                                      for k, v in gs.spec["h2"].items()}))
     L, _, _ = h2_gain(A, C, G, R)

@@ -19,6 +19,8 @@ its declared range (a saturation site; none fires in E1-E4).
 
 from __future__ import annotations
 
+import dataclasses
+
 from firmware_model.fixed.dsl import ProgramBuilder, as_bool_int, limit, minimum, select
 from firmware_model.fixed.mathlib import hypot
 from firmware_model.fixed.targets import S7_1200
@@ -48,7 +50,7 @@ def build(params, gains, target=S7_1200, gainset=None):
         from firmware_model.gains import load_gains
 
         gainset = load_gains(params=params)
-    og = ObserverGains()
+    og = dataclasses.replace(ObserverGains(), d_leak=gainset.disturbance_leak)
     k_eta = gainset.constants["K_eta"]
     eg = EfficiencyGains()
     k_lin = float(min(k_eta[0][0], k_eta[1][1]))
@@ -121,7 +123,8 @@ def build(params, gains, target=S7_1200, gainset=None):
         d_new = [(d_obs[0] - transfer[0]).clamp(-Rd[0], Rd[0]), d_obs[1],
                  (d_obs[2] - transfer[1]).clamp(-Rd[2], Rd[2])]
         first = ~track_started
-        th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y, first)
+        th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y, first,
+                                         gains.omega_r_filter)
         # likewise the pose seen by the laws is the reference point until the first pose
         x_law = [select(active, x_new[0], io.ref_x), select(active, x_new[1], io.ref_y),
                  *x_new[2:]]

@@ -188,8 +188,9 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
                   x[5] + inc[2]]
             lim = (Rx[0], Rx[1], PI + 0.5, Rx[3], Rx[4], Rx[5])
             x = [xn[r].clamp(-lim[r], lim[r]) for r in range(6)]
-            d = [(d[r] + _matvec(p, Ld[3 + r], ev) * p.const(h)).clamp(-Rd[r], Rd[r])
-                 for r in range(3)]
+            d = [(d[r] + _matvec(p, Ld[3 + r], ev) * p.const(h)
+                  - (d[r] * p.const(h * og.d_leak[r]) if og.d_leak[r] else p.const(0.0))
+                  ).clamp(-Rd[r], Rd[r]) for r in range(3)]
             fw = [(fw[j] + _matvec(p, Lw[j], ev) * p.const(h)).clamp(-Rw, Rw) for j in (0, 1)]
         x[2] = wrap(x[2])
     return x, d, fw

@@ -22,8 +22,10 @@ __all__ = ["reference_block", "kinematic_block", "sliding_mode_block"]
 SRC = "firmware_model/reference/tracking.py"
 
 
-def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig):
-    """Differentiate the reference point: (theta_r, v_r, omega_r) (``TrackingLaw.reference``).
+def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
+                    omega_r_filter: float):
+    """Differentiate the reference point: (theta_r, v_r, omega_r) (``TrackingLaw.reference``),
+    omega_r low-passed with time constant ``omega_r_filter`` [s].
 
     ``first``: the tracking law's first scan (differentiators start at the sample)."""
     T = params.timing.controller_period
@@ -41,8 +43,12 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig):
         unw = (unwrapped + wrap(th - th_prev)).clamp(-1000.0, 1000.0)
         th_prev.next(th)
         unwrapped.next(unw)
-        _, w_r = differentiator_channel(p, "ref_heading", unw, first, dg, -1000.0, 1000.0,
-                                        5.0)
+        _, w_raw = differentiator_channel(p, "ref_heading", unw, first, dg, -1000.0, 1000.0,
+                                          5.0)
+        w_f = p.state("omega_r_f", -5.0, 5.0, doc="omega_r low-passed")
+        a = T / (omega_r_filter + T)
+        w_r = select(first, w_raw, w_f + (w_raw - w_f) * p.const(a)).named("omega_r")
+        w_f.next(w_r)
     return th, v_r, w_r
 
 

@@ -93,6 +93,9 @@ class FTC(Controller):
             # the efficiency observer's linear gain W is the synthesised K_eta (MODEL.md §5)
             self.efficiency_gains = dataclasses.replace(
                 self.efficiency_gains, k_lin=float(min(k_eta[0][0], k_eta[1][1])))
+            # the disturbance model the H2 tables were designed with
+            self.observer_gains = dataclasses.replace(
+                self.observer_gains, d_leak=gainset.disturbance_leak)
         else:
             self.gains_hash = "given"
         veh = self.params.vehicle

@@ -7,7 +7,7 @@ z = [x; d; f_p; f_w] (MODEL.md §3), and that is how they are implemented: one o
 one gain table from the LMI synthesis (``firmware_model.synthesis``), partitioned by rows
 
     x_hat'  = f(x_hat, eta_hat u) + d_hat + L_x (y - C x_hat - F f_hat) + v_x     (state)
-    d_hat'  =                              L_d (y - C x_hat - F f_hat) + v_d     (disturbance)
+    d_hat'  =                 - leak d_hat + L_d (y - C x_hat - F f_hat) + v_d     (disturbance)
     f_w'    =                              L_w (y - C x_hat - F f_hat) + v_w     (wheel-speed fault)
     f_p     : jump isolation (below)                                           (position fault)
 
@@ -82,6 +82,10 @@ class ObserverGains:
     substeps: int = 1
     #: Divide the velocity rows' increments by 1 + h D (``lpv.friction_stiffness``).
     implicit_friction: bool = True
+    #: Leak [1/s] of d_hat on the v_x, v_y, omega rows: d' = L_d (e + v) - leak d. The FTC
+    #: sets it from the gain file (``GainSet.disturbance_leak``), which the H2 tables were
+    #: designed with (docs/synthesis.md §4).
+    d_leak: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class ObserverHierarchy:
@@ -206,7 +210,10 @@ class ObserverHierarchy:
                     g_r = h * D[r] / (1.0 + h * D[r])
                     inc[3 + r] -= g_r * inc[3 + r]
             self.x = x + inc
-            self.d = self.d + h * (Ld @ ev)
+            dd = Ld @ ev
+            for r in range(3):
+                dd[3 + r] -= g.d_leak[r] * self.d[3 + r]
+            self.d = self.d + h * dd
             self.f_w = self.f_w + h * (Lw @ ev)
         self.x[2] = wrap_angle(self.x[2])
 

@@ -4,7 +4,8 @@ Per period (MODEL.md §4-§5):
 
 1. the fixed-time differentiator on the reference point (x_r, y_r) gives its velocity, hence
    the reference heading theta_r = atan2(y_r', x_r') and speed v_r; a second differentiator
-   channel on the unwrapped theta_r gives omega_r (paper Fig. 4d-f: X, Y, theta channels);
+   channel on the unwrapped theta_r gives omega_r (paper Fig. 4d-f: X, Y, theta channels),
+   low-passed with ``omega_r_filter`` (its noise would reach the torque differentiated);
 2. the kinematic outer law (Kanayama, ``kinematic.py``) turns the pose error seen from the
    estimated pose, with the estimated course angle theta + beta in place of the heading
    (side-slip compensation), into desired body velocities (v_d, omega_d);
@@ -45,6 +46,11 @@ class TrackingGains:
     beta_c: float = 3.2
     k_c1: float = 7.5
     k_c2: float = 9.8
+    #: Time constant [s] of the first-order low-pass on omega_r (decision, docs/ftc.md §5):
+    #: omega_r is the derivative of the reference heading, itself the angle of the reference
+    #: point's derivative, so it carries the reference point's quantisation differentiated
+    #: twice, and the command differentiator differentiates it a third time into the torque.
+    omega_r_filter: float = 0.2
 
     #: Bounds of the tuning search. Decision (cascade rule): the kinematic loop acts on the
     #: *estimated* pose, so its bandwidth stays below the estimator's position bandwidth at the
@@ -84,6 +90,7 @@ class TrackingLaw:
         self._first = True
         self._theta_unwrapped = 0.0
         self._theta_prev = 0.0
+        self._w_r = 0.0
         self.ref = (0.0, 0.0, 0.0, 0.0, 0.0)  # x_r, y_r, theta_r, v_r, omega_r
         self.ref_rates = (0.0, 0.0, 0.0, 0.0)  # differentiator: x_r, y_r estimates and rates
         self.cmd = (0.0, 0.0)
@@ -102,7 +109,13 @@ class TrackingLaw:
         if self._first:
             self.head_diff.reset((self._theta_unwrapped,))
         _, dth = self.head_diff.update((self._theta_unwrapped,))
-        self.ref = (x_r, y_r, th, v_r, float(dth[0]))
+        w_raw = float(dth[0])
+        if self._first:
+            self._w_r = w_raw
+        else:
+            T = self.params.timing.controller_period
+            self._w_r += T / (self.g.omega_r_filter + T) * (w_raw - self._w_r)
+        self.ref = (x_r, y_r, th, v_r, self._w_r)
         self.ref_rates = (float(f[0]), float(f[1]), dx, dy)
         return self.ref
 
