@@ -4,7 +4,8 @@
   example database); ours builds on it with a bounded example count and no deadline (the
   machine is shared and noisy).
 - ``dev`` (default locally): the same bounded count, random seed, example database.
-- ``discovery``: many more examples, for ``pytest -m properties --hypothesis-profile=discovery``.
+- ``discovery``: many more examples, for ``pytest -m properties --hypothesis-profile=discovery``;
+  ``discovery-1k``: the same with 1,000 examples per property.
 """
 
 import os
@@ -16,6 +17,8 @@ settings.register_profile("ci", parent=settings.get_profile("ci"), max_examples=
 settings.register_profile("dev", max_examples=50, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("discovery", max_examples=2000, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("discovery-1k", max_examples=1000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHESIS_PROFILE", "dev"))
 
