@@ -378,8 +378,12 @@ def _human(rep: dict, path: Path) -> str:
         h = rep["h2"]
         lines[-1:-1] = [
             "",
-            "controller tables L_x, L_d, L_w: H2 (Kalman-dual) LMI per node "
-            "(the rows above are the decay-rate design, kept for comparison)",
+            "controller tables L_x, L_d, L_w: H2 gains per node, the Kalman-Bucy gain from "
+            "the Riccati equation (the rows above are the decay-rate design, kept for "
+            "comparison)",
+            f"  certified by the H2 (Kalman-dual) LMI per node (Clarabel): optimal trace "
+            f"within {100 * h.get('lmi_trace_gap_max', float('nan')):.2f} % of the Riccati "
+            f"solution's",
             f"  slowest mode at the nodes {_fmt(h['min_decay_rate_per_s'])} 1/s, at "
             f"{h['n_interior']} interior points with interpolated gains "
             f"{_fmt(h['min_decay_rate_interior_per_s'])} 1/s",

@@ -73,7 +73,7 @@ __all__ = [
 ]
 
 #: Bumped whenever the formulation changes the numbers (recorded in the gain file).
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 
 #: Gain sets, in the order they are designed (each uses the ones before it).
 OBSERVERS = ("state", "disturbance", "wheel_fault", "position_fault", "efficiency")

@@ -14,9 +14,16 @@ H2-optimal solution is the LMI
     [ G^T P                          -I     0     ]  <=  0,     [ Z  I ]
     [ Y^T                            0     -R^-1  ]             [ I  P ]  >=  0,
 
-with L = P^-1 Y (the steady-state Kalman gain of the node's linearisation; the test checks it
-against scipy's Riccati solver). It is solved per node of the (v_x, omega) table for the
-augmented body-frame model z = [x (6); d on the dynamic rows (3); f_w (2)]:
+with L = P^-1 Y, the steady-state Kalman gain of the node's linearisation. Its optimum is
+P = S^-1 with S the stabilising solution of the filter Riccati equation
+A S + S A^T - S C^T R^-1 C S + G G^T = 0, and L = S C^T R^-1. The tables take L from that
+Riccati solution (``scipy.linalg.solve_continuous_are``), which is unique and reproducible to
+~1e-12; the LMI is solved per node as the certificate (feasible, and its optimal trace equal to
+trace(S)), and the report records the largest gap. Why not L = P^-1 Y from the solver: at and
+near standstill the slip offset is barely observable, the LMI's optimum is flat, and the gain an
+interior-point solver stops at moved by 3 % of the table's peak between two installations of
+the same package ranges (docs/synthesis.md §6). It is solved per node of the (v_x, omega)
+table for the augmented body-frame model z = [x (6); d on the dynamic rows (3); f_w (2)]:
 
     z' = [A_b(rho)  E_d  0] z + G w,      e_y = [C  0  F_w] z + v,
          [0         0    0]
@@ -40,7 +47,8 @@ import numpy as np
 from firmware_model import lpv
 from firmware_model.params import Params, Vehicle
 
-__all__ = ["H2Spec", "augmented_model", "h2_gain", "h2_tables"]
+__all__ = ["H2Spec", "augmented_model", "h2_gain", "h2_tables", "in_friction_band",
+           "kalman_gain"]
 
 N_Z = 11  # x (6), d on rows 3, 4, 5 (3), f_w (2)
 
@@ -61,6 +69,14 @@ class H2Spec:
     #: observer integrates the same leak (``ObserverGains.d_leak``, read from the gain file).
     leak_disturbance: tuple[float, float, float] = (0.0, 0.05, 0.0)
     q_wheel: tuple[float, float] = (0.2, 0.2)
+    #: A node where a track moves slower than this [m/s] (|v_x -+ omega B/2| < standstill_vx;
+    #: on the grid: v_x = 0, omega = 0) takes the mean of the Kalman gains at
+    #: v_x = +-standstill_vx. At rest the linearisation lies in the friction regularisation
+    #: (stiffness F0 eps / (|v| + eps)^2, 100 F0 at rest), where the v_x gain from the wheel
+    #: speeds drops from 0.71 to 0.034 within +-0.05 m/s; interpolated over the +-0.5 m/s
+    #: cells that value would halve the gain at 0.25 m/s (docs/synthesis.md §4).
+    #: 0.1 m/s is 10 eps_friction.
+    standstill_vx: float = 0.1
     #: A small intensity on the kinematic rows keeps the LMI strictly feasible.
     q_kinematic: float = 1e-4
 
@@ -119,6 +135,21 @@ def h2_gain(A: np.ndarray, C: np.ndarray, G: np.ndarray, R: np.ndarray):
     return np.linalg.solve(P.value, Y.value), P.value, prob.status
 
 
+def in_friction_band(veh: Vehicle, v_x: float, omega: float, speed: float) -> bool:
+    """True where a track's speed |v_x -+ omega B/2| is below ``speed`` (H2Spec.standstill_vx)."""
+    return min(abs(v_x - omega * veh.half_B), abs(v_x + omega * veh.half_B)) < speed
+
+
+def kalman_gain(A: np.ndarray, C: np.ndarray, G: np.ndarray, R: np.ndarray):
+    """The steady-state Kalman-Bucy gain L = S C^T R^-1 and the error covariance S (the
+    stabilising solution of the filter Riccati equation); the H2 LMI's optimum, exactly."""
+    import scipy.linalg as sla
+
+    S = sla.solve_continuous_are(A.T, C.T, G @ G.T, R)
+    S = 0.5 * (S + S.T)
+    return S @ C.T @ np.linalg.inv(R), S
+
+
 def h2_tables(params: Params, spec: H2Spec, vx_axis, w_axis, side_slip: bool = True,
               n_interior: int = 200):
     """Gain tables L_x (6x5), L_d (6x5, rows 3-5), L_w (2x5) over the grid, plus a report.
@@ -134,13 +165,25 @@ def h2_tables(params: Params, spec: H2Spec, vx_axis, w_axis, side_slip: bool = T
     L_d = np.zeros((nv, nw, 6, 5))
     L_w = np.zeros((nv, nw, 2, 5))
     decay = np.zeros((nv, nw))
+    trace_gap = 0.0
     for i, vx in enumerate(vx_axis):
         for j, w in enumerate(w_axis):
             A, C = augmented_model(veh, float(vx), float(w), side_slip=side_slip,
                                    leak=spec.leak_disturbance)
-            L, _, status = h2_gain(A, C, G, R)
-            if L is None:
-                raise InfeasibleLMIError("h2", {"v_x": float(vx), "omega": float(w)}, status)
+            node = {"v_x": float(vx), "omega": float(w)}
+            _, P, status = h2_gain(A, C, G, R)
+            if P is None:
+                raise InfeasibleLMIError("h2", node, status)
+            try:
+                L, S = kalman_gain(A, C, G, R)
+                gap = abs(np.trace(np.linalg.inv(P)) - np.trace(S)) / np.trace(S)
+                if in_friction_band(veh, float(vx), float(w), spec.standstill_vx):
+                    L = 0.5 * sum(kalman_gain(*augmented_model(
+                        veh, sgn * spec.standstill_vx, float(w), side_slip=side_slip,
+                        leak=spec.leak_disturbance), G, R)[0] for sgn in (-1.0, 1.0))
+            except (np.linalg.LinAlgError, ValueError) as exc:
+                raise InfeasibleLMIError("h2", node, f"Riccati: {exc}") from None
+            trace_gap = max(trace_gap, float(gap))
             L_x[i, j] = L[:6]
             L_d[i, j, 3:6] = L[6:9]
             L_w[i, j] = L[9:11]
@@ -161,6 +204,8 @@ def h2_tables(params: Params, spec: H2Spec, vx_axis, w_axis, side_slip: bool = T
         interior.append(-float(np.max(np.linalg.eigvals(A - L @ C).real)))
     report = {
         "formulation": "h2 (Kalman-dual LMI per node)",
+        "gain_from": "Riccati (scipy.linalg.solve_continuous_are), the LMI's optimum",
+        "lmi_trace_gap_max": trace_gap,
         "min_decay_rate_per_s": float(decay.min()),
         "n_interior": n_interior,
         "min_decay_rate_interior_per_s": float(min(interior)),

@@ -26,10 +26,10 @@ from firmware_model.params import DEFAULT, params_hash
 VEH = DEFAULT.vehicle
 SPEC = S.SynthesisSpec()
 
-#: Tables are bitwise reproducible on one machine; under perturbations of the problem data at
-#: 1e-14 the decay-design tables move by up to ~2e-4 of their largest entry (the state LMI ends
-#: at Clarabel's "almost solved"; docs/synthesis.md, "Reproducibility"), hence this tolerance.
-TABLE_TOL = 1e-3
+#: The controller's tables are Riccati solutions (``synthesis_h2.kalman_gain``): unique, and
+#: reproducible to rounding across installations (docs/synthesis.md §6). (The LMI solutions
+#: are not: the decay design's report is compared to 1e-3 below.)
+TABLE_TOL = 1e-8
 
 
 @pytest.fixture(scope="module")
