@@ -71,9 +71,24 @@ def test_ideal_and_real_modes_track_the_float_reference(mode, float_e1):
 
 
 def test_lint_target_fixed_point_is_close(float_e1):
-    """With 64-bit products (LINT targets) the integer program stays within 2 cm."""
+    """With 64-bit products (LINT targets) the integer program stays within 2 mm (1.5 cm
+    before the reference differentiators' prediction error had a declared range)."""
     m, ctrl = _closed_loop(make_fixed_controller("ftc", mode="fixed", target=LINT_TARGET))
-    assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.02
+    assert abs(m["max_pos_err_ss_m"] - float_e1["max_pos_err_ss_m"]) < 0.002
+    assert abs(m["rms_pos_err_ss_m"] - float_e1["rms_pos_err_ss_m"]) < 0.002
+
+
+def test_s7_1200_fixed_point_is_within_3_mm_of_the_float_controller_on_e1():
+    """The DINT program over the whole of E1 (seed 0, steady window 30-120 s): max within 3 mm
+    and RMS within 1 mm of the float ftc (measured: +2.2 and +0.4 mm; before `REF_JUMP` gave
+    the reference differentiators' root a declared range: +11 and +7 mm,
+    docs/firmware.md), and no saturation site fires."""
+    m_f = run(get_scenario("E1"), make_controller("ftc"), seed=0).metrics
+    ctrl = make_controller("ftc-fixed")
+    m = run(get_scenario("E1"), ctrl, seed=0).metrics
+    assert abs(m["max_pos_err_ss_m"] - m_f["max_pos_err_ss_m"]) < 0.003
+    assert abs(m["rms_pos_err_ss_m"] - m_f["rms_pos_err_ss_m"]) < 0.001
+    assert ctrl.saturations() == []
 
 
 def test_s7_1200_fixed_point_tracks_like_the_float_controller_on_e3():
@@ -151,3 +166,53 @@ def test_nan_and_out_of_range_inputs_never_reach_the_program():
         assert all(math.isfinite(t) and abs(t) <= 40.0 for t in tau)
     assert ctrl.stage.rejected == 10   # x and theta, five scans
     assert ctrl.stage.clamped == 5     # y beyond +-1000 m, clamped (and not valid: y stays)
+
+
+def _differentiator_program(jump):
+    from firmware_model.fixed.executor import compile_program
+    from firmware_model.programs.differentiator import DifferentiatorGains, differentiator_channel
+
+    p = ProgramBuilder("diff", target=S7_1200)
+    f = p.input("F", -1000.0, 1000.0, frac=20)
+    first = p.bool_input("FIRST")
+    with p.block("D"):
+        f_hat, df = differentiator_channel(p, "ch", f, first, DifferentiatorGains(0.01),
+                                           -1000.0, 1000.0, 5.0, jump=jump)
+    p.output("F_HAT", f_hat)
+    p.output("DF", df)
+    prog = p.finish()
+    return prog, compile_program(prog, "fixed")
+
+
+def _ramp_error(exe, f0=10.0, rate=0.7, n=300):
+    """Worst |df - rate| over the second half of a ramp, accelerating smoothly to ``rate``."""
+    q = 2**20
+    exe.reset()
+    worst = 0.0
+    f = f0
+    for k in range(n):
+        t = k * 0.01
+        f = f0 + rate * (t - 0.5 * (1.0 - math.exp(-2.0 * t)))
+        exe.step([round(f * q), int(k == 0)])
+        if k > n // 2:
+            worst = max(worst, abs(exe.output_real(1) - rate * (1.0 - math.exp(-2.0 * t))))
+    return worst, f
+
+
+def test_differentiator_jump_is_a_declared_range_and_a_saturation_site():
+    """With ``jump`` the root's formats come from [0, jump]: a smooth ramp is followed with no
+    saturation and its derivative within 3e-4 m/s (measured 2.7e-4; without the declared range
+    6.2e-3); a 5 m step in one scan latches the site, and the estimate still reaches the
+    sample."""
+    prog, exe = _differentiator_program(1.0)
+    prog0, exe0 = _differentiator_program(None)
+    assert len(prog.sites) == len(prog0.sites) + 1
+    err, f_last = _ramp_error(exe)
+    err0, _ = _ramp_error(exe0)
+    assert not any(exe.F)
+    assert err < 3e-4 and err0 > 10 * err, (err, err0)
+    q = 2**20
+    for _ in range(200):
+        out = exe.step([round((f_last + 5.0) * q), 0])
+    assert any(exe.F)                        # the jump beyond 1 m is flagged
+    assert out[0] * 2.0**-prog.outputs[0][1].type.frac == pytest.approx(f_last + 5.0, abs=1e-5)

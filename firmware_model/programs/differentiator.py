@@ -12,6 +12,16 @@ Fixed point: a / h is formed as LIMIT(-k3 h^2, a, k3 h^2) / h, the same value (t
 commutes with the positive scale 1/h), so the increment keeps the fraction bits of a rather
 than those of a / h's whole range. The Newton divisor dg >= h k1 > 0 over the whole interval
 of s >= 0, so the division is always defined (``dsl`` proves it).
+
+``jump`` (a channel's declared largest prediction error per scan): b is clamped to
+[0, jump], a saturation site, so that the root s, its Newton divisions and s^2 get their
+fraction bits from that range instead of from the whole [lo, hi] span. For the reference
+position channels (+-1000 m) the unclamped root kept about 1e-3 of resolution in s, which
+reached the derivative as phi2 = (f - phi1) / h; ftc-fixed was 1.1 cm further from the float
+controller on E1 because of it (docs/firmware.md, "Where the DINT program lost precision").
+The first scan starts phi1 at the sample, so a smooth reference never comes near the clamp;
+a reference that jumps by more than ``jump`` in one scan latches the site and is followed at
+``jump`` per scan.
 """
 
 from __future__ import annotations
@@ -34,8 +44,10 @@ class DifferentiatorGains:
 
 def differentiator_channel(p: ProgramBuilder, name: str, f: Sig, first: Sig,
                            g: DifferentiatorGains, lo: float, hi: float,
-                           rate: float, wrap: bool = False) -> tuple[Sig, Sig]:
-    """One channel: states ``<name>_phi1`` in [lo, hi] and ``<name>_phi2`` in +-rate.
+                           rate: float, wrap: bool = False,
+                           jump: float | None = None) -> tuple[Sig, Sig]:
+    """One channel: states ``<name>_phi1`` in [lo, hi] and ``<name>_phi2`` in +-rate;
+    ``jump``: the declared largest |a| - k3 h^2 per scan (module docstring), or None.
 
     ``first``: the first scan (the reference's ``reset(f0)``: phi1 = f, phi2 = 0 before the
     update). Returns (f_hat, df_hat) of this scan (the new phi1, phi2).
@@ -53,6 +65,8 @@ def differentiator_channel(p: ProgramBuilder, name: str, f: Sig, first: Sig,
     inc = limit(-band, a, band) * p.const(1.0 / h)
     phi2_next = (p2 - inc).clamp(-rate, rate)
     b = maximum(abs(a) - p.const(band), 0.0)
+    if jump is not None:
+        b = b.clamp(0.0, jump)
     A, C = h * g.k2, h * g.k1
     s = divide(b * p.const(2.0), p.const(C) + sqrt(p.const(C * C) + b * p.const(4.0)),
                0.0, _root_bound(b.real_range[1], C))

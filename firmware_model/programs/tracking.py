@@ -21,6 +21,10 @@ __all__ = ["reference_block", "kinematic_block", "sliding_mode_block"]
 
 SRC = "firmware_model/reference/tracking.py"
 
+#: The reference point moves by at most this much per scan [m] (100 m/s at 10 ms): the
+#: declared range of the reference differentiators' prediction error (``differentiator``).
+REF_JUMP = 1.0
+
 
 def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
                     omega_r_filter: float):
@@ -33,8 +37,10 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
     with p.block("RefDifferentiator", doc="fixed-time differentiator on the reference point "
                  "and on its unwrapped heading", source=SRC,
                  equations="MODEL.md §4 (differentiator), §7 (implicit discretisation)"):
-        _, dx = differentiator_channel(p, "ref_x", x_r, first, dg, -1000.0, 1000.0, 5.0)
-        _, dy = differentiator_channel(p, "ref_y", y_r, first, dg, -1000.0, 1000.0, 5.0)
+        _, dx = differentiator_channel(p, "ref_x", x_r, first, dg, -1000.0, 1000.0, 5.0,
+                                       jump=REF_JUMP)
+        _, dy = differentiator_channel(p, "ref_y", y_r, first, dg, -1000.0, 1000.0, 5.0,
+                                       jump=REF_JUMP)
         v_r = hypot(dx, dy).named("v_r")
         th_prev = p.state("theta_prev", -PI, PI, doc="last reference heading")
         th = select(v_r > p.const(1e-3), atan2(dy, dx), th_prev).named("theta_r")
