@@ -47,6 +47,7 @@ def _tables(q_lateral: float, leak: float | None = None):
 def _run(job):
     path, scenario, seed = job
     from firmware_model.controllers import make_controller
+    from firmware_model.gain_schedule import SlicedGainSchedule
     from firmware_model.reference.ftc import FTC
     from hil.metrics import estimate_summary
     from hil.runner import run
@@ -57,7 +58,8 @@ def _run(job):
     base = make_controller("ftc")  # the committed tuned gains and efficiency gain
     og = dataclasses.replace(base.observer_gains, d_leak=gs.disturbance_leak)
     ctrl = FTC(params=base.params, gains=base.gains, observer_gains=og,
-               efficiency_gains=base.efficiency_gains, gain_table=gs.interpolate)
+               efficiency_gains=base.efficiency_gains,
+               gain_table=SlicedGainSchedule(gs, og.gain_slices))
     res = run(get_scenario(scenario), ctrl, seed=seed)
     return scenario, seed, {**res.metrics, **estimate_summary(res, ctrl)}
 

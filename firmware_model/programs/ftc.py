@@ -108,7 +108,7 @@ def build(params, gains, target=S7_1200, gainset=None):
     valid, fp, flags = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed, started,
                                  faulty)
     with p.enabled(started):
-        sched = gain_schedule_block(p, gainset, xs[3], xs[5])
+        sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices)
         x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
                                         u_eff)
     zero = p.const(0.0)

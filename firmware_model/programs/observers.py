@@ -1,9 +1,10 @@
 """Gain scheduling and the observer hierarchy in the DSL.
 
 ``gain_schedule_block`` mirrors ``GainSet.interpolate`` (bilinear in (v_x, omega) over the
-synthesis grid, clamped to the box; ``firmware_model.synthesis.bilinear_weights``): one
-constant table per gain entry (ARRAY[0..44] of the 9 x 5 grid), four corner look-ups and
-four weights per entry.
+synthesis grid, clamped to the box; ``firmware_model.synthesis.bilinear_weights``) with the
+sliced schedule of ``firmware_model.gain_schedule`` (``SlicedGainSchedule``): four corner
+look-ups and four weights per re-interpolated entry, from one table per slice position
+(its entries' ARRAY[0..44] grids one after the other).
 
 ``observer_block`` mirrors ``firmware_model.reference.observers.ObserverHierarchy.step``
 (MODEL.md §4 with the decisions of that module): the output error in the body frame, the
@@ -20,6 +21,7 @@ import numpy as np
 from firmware_model.fixed.dsl import (
     ProgramBuilder,
     Sig,
+    bound,
     limit,
     maximum,
     minimum,
@@ -28,6 +30,7 @@ from firmware_model.fixed.dsl import (
     to_int,
 )
 from firmware_model.fixed.mathlib import PI, sin_cos, wrap
+from firmware_model.gain_schedule import schedule_slices, scheduled_entries
 from firmware_model.programs.model import implicit_reductions, nominal_rhs
 
 __all__ = ["gain_schedule_block", "observer_block", "output_error", "RANGES"]
@@ -46,19 +49,28 @@ RANGES = {
 }
 
 
-def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig):
+def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int = 1):
     """The interpolated gains: dict name -> matrix (list of rows of Sig; None for rows that
-    are zero in every grid point)."""
+    are zero in every grid point).
+
+    ``slices`` > 1: the sliced schedule of ``firmware_model.gain_schedule`` (the float
+    reference's ``SlicedGainSchedule``): each gain is a state, initialised to the gains at
+    rest; a slot counter 0..slices-1 advances once per scan the block runs, and position m's
+    entry of the current slot is re-interpolated from the position's table (its ``slices``
+    entry tables one after the other, looked up at ``slot * cells + corner``)."""
     vx_axis = np.asarray(gainset.vx_axis, dtype=float)
     w_axis = np.asarray(gainset.omega_axis, dtype=float)
     for ax in (vx_axis, w_axis):
         if not np.allclose(np.diff(ax), ax[1] - ax[0]):
             raise ValueError("the gain schedule needs uniform grid axes")
     nx, nw = len(vx_axis), len(w_axis)
-    out = {}
-    with p.block("GainSchedule", doc="bilinear interpolation of the LMI gain tables in "
-                 "(v_x, omega), clamped to the grid box",
-                 source="firmware_model/gains.py (GainSet.interpolate)",
+    cells = nx * nw
+    doc = "bilinear interpolation of the LMI gain tables in (v_x, omega), clamped to the box"
+    if slices > 1:
+        doc += f"; {slices} slices, one re-interpolated per scan"
+    with p.block("GainSchedule", doc=doc,
+                 source="firmware_model/gains.py (GainSet.interpolate), "
+                 "firmware_model/gain_schedule.py",
                  equations="MODEL.md §4 (LPV gains L(rho)), docs/synthesis.md"):
         def cell(v, axis):
             a0, da, n = float(axis[0]), float(axis[1] - axis[0]), len(axis)
@@ -72,29 +84,66 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig):
         j, tw = cell(w, w_axis)
         one = p.const(1.0)
         wts = ((one - tx) * (one - tw), tx * (one - tw), (one - tx) * tw, tx * tw)
-        base = (i * p.const(float(nw), frac=0) + j).clamp(0.0, nx * nw - 1.0, frac=0)
-        corners = (base, (base + p.const(float(nw), frac=0)).clamp(0, nx * nw - 1, frac=0),
-                   (base + p.const(1.0, frac=0)).clamp(0, nx * nw - 1, frac=0),
-                   (base + p.const(float(nw + 1), frac=0)).clamp(0, nx * nw - 1, frac=0))
-        for name in ("L_x", "L_d", "L_w"):
-            T = np.asarray(gainset.tables[name], dtype=float)
+        base = (i * p.const(float(nw), frac=0) + j).clamp(0.0, cells - 1.0, frac=0)
+        corners = (base, (base + p.const(float(nw), frac=0)).clamp(0, cells - 1, frac=0),
+                   (base + p.const(1.0, frac=0)).clamp(0, cells - 1, frac=0),
+                   (base + p.const(float(nw + 1), frac=0)).clamp(0, cells - 1, frac=0))
+
+        def interpolated(tab, offset=None):
+            acc = None
+            for wt, k in zip(wts, corners):
+                if offset is not None:
+                    k = (k + offset).clamp(0, slices * cells - 1, frac=0)
+                term = tab[k] * wt
+                acc = term if acc is None else acc + term
+            return acc
+
+        tables = {name: np.asarray(gainset.tables[name], dtype=float)
+                  for name in ("L_x", "L_d", "L_w")}
+        value = {}
+        if slices <= 1:
+            for name, r, c in scheduled_entries(gainset):
+                vals = tables[name][:, :, r, c].reshape(-1)
+                tab = p.table(f"{name.replace('_', '')}_{r}_{c}", vals,
+                              doc=f"{name}[{r}][{c}] over the {nx} x {nw} grid",
+                              source="firmware_model/data/gains.json")
+                value[(name, r, c)] = interpolated(tab)
+        else:
+            slot = p.state("sched_slot", 0.0, slices - 1.0, frac=0,
+                           doc="the gain slice re-interpolated this scan")
+            last = p.const(float(slices - 1), frac=0)
+            slot.next(select(slot >= last, p.const(0.0, frac=0),
+                             slot + p.const(1.0, frac=0)))
+            offset = slot * p.const(float(cells), frac=0)
+            now = [slot.eq(p.const(float(k), frac=0)) for k in range(slices)]
+            rest = gainset.interpolate(0.0, 0.0)
+            for m, pos in enumerate(schedule_slices(gainset, slices)):
+                vals = np.zeros(slices * cells)
+                for k, (name, r, c) in enumerate(pos):
+                    vals[k * cells:(k + 1) * cells] = tables[name][:, :, r, c].reshape(-1)
+                peak = float(np.abs(vals).max())
+                tab = p.table(f"GS_{m}", vals,
+                              doc=f"slice position {m}: " + ", ".join(
+                                  f"{n}[{r}][{c}]" for n, r, c in pos)
+                              + f", {cells} grid values each",
+                              source="firmware_model/data/gains.json")
+                # a convex combination of the table's values: within its peak
+                fresh = bound(interpolated(tab, offset), -peak, peak)
+                for k, (name, r, c) in enumerate(pos):
+                    g = p.state(f"g_{name.replace('_', '')}_{r}_{c}", -peak, peak,
+                                init=float(rest[name][r, c]),
+                                doc=f"{name}[{r}][{c}], refreshed on slot {k}")
+                    cur = select(now[k], fresh, g)
+                    g.next(cur)
+                    value[(name, r, c)] = cur
+        out = {}
+        for name, T in tables.items():
             rows = []
             for r in range(T.shape[2]):
-                if not np.any(T[:, :, r, :]):
+                if (name, r, 0) not in value:
                     rows.append(None)
                     continue
-                row = []
-                for c in range(T.shape[3]):
-                    vals = T[:, :, r, c].reshape(-1)
-                    tab = p.table(f"{name.replace('_', '')}_{r}_{c}", vals,
-                                  doc=f"{name}[{r}][{c}] over the {nx} x {nw} grid",
-                                  source="firmware_model/data/gains.json")
-                    acc = None
-                    for wt, k in zip(wts, corners):
-                        term = tab[k] * wt
-                        acc = term if acc is None else acc + term
-                    row.append(acc)
-                rows.append(row)
+                rows.append([value[(name, r, c)] for c in range(T.shape[3])])
             out[name] = rows
     return out
 

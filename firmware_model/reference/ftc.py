@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from firmware_model.gain_schedule import SlicedGainSchedule
 from firmware_model.interface import CHANNELS, Controller, Measurement, Reference
 from firmware_model.lpv import nominal_rhs
 from firmware_model.reference.common import clip
@@ -73,7 +74,8 @@ class FTC(Controller):
     efficiency_gains: EfficiencyGains = field(default_factory=EfficiencyGains)
     #: The observer gains: callable (v_x, omega) -> {"L_x", "L_d", "L_w", ...} body-frame
     #: matrices. Default: the committed gain file (``firmware_model.gains``), checked against
-    #: the parameter set (a missing or stale file raises GainFileError naming the fix).
+    #: the parameter set (a missing or stale file raises GainFileError naming the fix), in
+    #: ``observer_gains.gain_slices`` slices (``firmware_model.gain_schedule``).
     gain_table: object = None
     #: Where the efficiency observer's acceleration comes from: "observer" (default) or
     #: "differentiator" (the paper's route; see efficiency.py).
@@ -87,7 +89,6 @@ class FTC(Controller):
             from firmware_model.gains import load_gains
 
             gainset = load_gains(params=self.params)
-            self.gain_table = gainset.interpolate
             self.gains_hash = gainset.gains_hash
             k_eta = gainset.constants["K_eta"]
             # the efficiency observer's linear gain W is the synthesised K_eta (MODEL.md §5)
@@ -96,6 +97,8 @@ class FTC(Controller):
             # the disturbance model the H2 tables were designed with
             self.observer_gains = dataclasses.replace(
                 self.observer_gains, d_leak=gainset.disturbance_leak)
+            # re-interpolated a slice per scan, as the PLC program does (gain_schedule.py)
+            self.gain_table = SlicedGainSchedule(gainset, self.observer_gains.gain_slices)
         else:
             self.gains_hash = "given"
         veh = self.params.vehicle

@@ -86,6 +86,10 @@ class ObserverGains:
     #: sets it from the gain file (``GainSet.disturbance_leak``), which the H2 tables were
     #: designed with (docs/synthesis.md §4).
     d_leak: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: The gain file's tables are re-interpolated in this many slices, one per scan
+    #: (``firmware_model.gain_schedule``; 1: all of them every scan). The PLC program uses
+    #: the same schedule: it saves 15 % of the S7-1200 scan (docs/firmware.md, "Budget").
+    gain_slices: int = 5
 
 
 class ObserverHierarchy:
@@ -108,6 +112,8 @@ class ObserverHierarchy:
         self.reset()
 
     def reset(self) -> None:
+        if hasattr(self.gain, "reset"):
+            self.gain.reset()  # a sliced gain schedule starts again from the gains at rest
         self.x = np.zeros(6)
         self.d = np.zeros(6)
         self.f_p = np.zeros(3)
