@@ -79,15 +79,15 @@ def test_lint_target_fixed_point_is_close(float_e1):
 
 
 def test_s7_1200_fixed_point_is_within_3_mm_of_the_float_controller_on_e1():
-    """The DINT program over the whole of E1 (seed 0, steady window 30-120 s): max within 3 mm
-    and RMS within 1.5 mm of the float ftc (measured: +2.6 and +1.1 mm; before `REF_JUMP`
-    gave the reference differentiators' root a declared range: +11 and +7 mm,
-    docs/firmware.md), and no saturation site fires."""
+    """The DINT program over the whole of E1 (seed 0, steady window 30-120 s): max within 2 mm
+    and RMS within 0.5 mm of the float ftc (measured: +0.9 and +0.2 mm; before `REF_JUMP`
+    and `HEADING_JUMP` gave the reference differentiators' root a declared range: +11 and
+    +7 mm, docs/firmware.md), and no saturation site fires."""
     m_f = run(get_scenario("E1"), make_controller("ftc"), seed=0).metrics
     ctrl = make_controller("ftc-fixed")
     m = run(get_scenario("E1"), ctrl, seed=0).metrics
-    assert abs(m["max_pos_err_ss_m"] - m_f["max_pos_err_ss_m"]) < 0.003
-    assert abs(m["rms_pos_err_ss_m"] - m_f["rms_pos_err_ss_m"]) < 0.0015
+    assert abs(m["max_pos_err_ss_m"] - m_f["max_pos_err_ss_m"]) < 0.002
+    assert abs(m["rms_pos_err_ss_m"] - m_f["rms_pos_err_ss_m"]) < 0.0005
     assert ctrl.saturations() == []
 
 

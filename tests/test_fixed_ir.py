@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from firmware_model.fixed.dsl import (
     ProgramBuilder,
     as_bool_int,
+    bound,
     divide,
     limit,
     maximum,
@@ -363,3 +364,23 @@ def test_every_op_program_sites_and_derived_ranges():
         if node.site is None and not node.is_bool and node.op is not Op.CONST:
             # a derived node's range is its analysed interval
             assert (node.type.lo, node.type.hi) == node.interval, node.text()
+
+
+def test_bound_is_not_a_saturation_site_even_when_its_limit_rounds_outward():
+    """bound(x, lo, hi) rounds its limits into x's format (to nearest); the following clamp
+    takes those rounded limits, so a state in a finer format fed from it, with a range a
+    little wider than hi, is not a saturation site. (Before, the clamp floored hi in its own
+    finer format and the rounded-up LIMIT bound exceeded it by one unit: a site that fired
+    whenever x reached its bound, found in the sliced gain schedule.)"""
+    hi = 2.990978e-4  # rounds up at q37: round(hi * 2**37) > hi * 2**37
+    assert round(hi * 2**37) > hi * 2**37
+    p = ProgramBuilder("b", target=S7_1200)
+    x = p.input("X", -0.01, 0.01, frac=37)
+    with p.block("B"):
+        y = bound(x, -hi, hi)      # the LIMIT at q37, the clamp at a finer format
+        assert y.frac > 37
+        st = p.state("s", -hi * (1 + 2.0**-12), hi * (1 + 2.0**-12))
+        st.next(y)
+        p.output("Y", st)
+    prog = p.finish()
+    assert [n for n in prog.sites if n.block is not None and n.block.name == "B"] == []

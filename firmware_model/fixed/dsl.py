@@ -849,8 +849,12 @@ def limit(lo: float, x: Sig, hi: float) -> Sig:
 def bound(x: Sig, lo: float, hi: float) -> Sig:
     """LIMIT(lo, x, hi), then the most fraction bits [lo, hi] allows: for a bound that holds
     mathematically but that the interval analysis cannot see (|sin| <= 1), so it is the
-    algorithm's limit, not a saturation site."""
-    return limit(lo, x, hi).clamp(lo, hi)
+    algorithm's limit, not a saturation site. The clamp takes the LIMIT's bounds as they were
+    rounded into x's format, so that a finer format cannot make the bound a site."""
+    y = limit(lo, x, hi)
+    q = y.node.type.frac
+    rlo, rhi = y.node.attrs["bounds"]
+    return y.clamp(rlo * 2.0**-q, rhi * 2.0**-q)
 
 
 def select(cond: Sig, if_true: Sig | float, if_false: Sig | float) -> Sig:

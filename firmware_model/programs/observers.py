@@ -37,6 +37,10 @@ __all__ = ["gain_schedule_block", "observer_block", "output_error", "RANGES"]
 
 SRC = "firmware_model/reference/observers.py"
 
+#: In the sliced gain schedule, an entry whose peak is below this fraction of its slice
+#: position's peak carries its own range (docs/firmware.md, "The sliced gain schedule").
+OWN_FORMAT_BELOW = 0.5
+
 #: Declared ranges of the estimator states (real units): X, Y [m], theta [rad],
 #: v_x, v_y [m/s], omega [rad/s]; the disturbance rows [m/s^2, rad/s^2]; f_w [rad/s];
 #: f_p X, Y [m], theta [rad]; the body-frame output error.
@@ -130,10 +134,18 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
                 # a convex combination of the table's values: within its peak
                 fresh = bound(interpolated(tab, offset), -peak, peak)
                 for k, (name, r, c) in enumerate(pos):
-                    g = p.state(f"g_{name.replace('_', '')}_{r}_{c}", -peak, peak,
+                    # on slot k, fresh is a convex combination of this entry's grid values:
+                    # within the entry's own peak; an entry much smaller than its position's
+                    # peak gets that as its format (a LIMIT that never acts)
+                    own = float(np.abs(tables[name][:, :, r, c]).max())
+                    small = 0.0 < own < OWN_FORMAT_BELOW * peak
+                    # the state's range a little wider than the bound: the table values are
+                    # rounded to nearest, the declared range is not
+                    lim = (own if small else peak) * (1.0 + 2.0**-12)
+                    g = p.state(f"g_{name.replace('_', '')}_{r}_{c}", -lim, lim,
                                 init=float(rest[name][r, c]),
                                 doc=f"{name}[{r}][{c}], refreshed on slot {k}")
-                    cur = select(now[k], fresh, g)
+                    cur = select(now[k], bound(fresh, -own, own) if small else fresh, g)
                     g.next(cur)
                     value[(name, r, c)] = cur
         out = {}

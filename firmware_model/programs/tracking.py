@@ -24,6 +24,9 @@ SRC = "firmware_model/reference/tracking.py"
 #: The reference point moves by at most this much per scan [m] (100 m/s at 10 ms): the
 #: declared range of the reference differentiators' prediction error (``differentiator``).
 REF_JUMP = 1.0
+#: The unwrapped reference heading changes by at most this much per scan [rad]: a wrapped
+#: difference (< pi) plus the start, where theta_r goes from 0 to the path's heading.
+HEADING_JUMP = 8.0
 
 
 def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
@@ -50,7 +53,7 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
         th_prev.next(th)
         unwrapped.next(unw)
         _, w_raw = differentiator_channel(p, "ref_heading", unw, first, dg, -1000.0, 1000.0,
-                                          5.0)
+                                          5.0, jump=HEADING_JUMP)
         w_f = p.state("omega_r_f", -5.0, 5.0, doc="omega_r low-passed")
         a = T / (omega_r_filter + T)
         w_r = select(first, w_raw, w_f + (w_raw - w_f) * p.const(a)).named("omega_r")
