@@ -454,6 +454,82 @@ def test_fixed_is_within_the_error_bound_of_ideal(name, data):
         assert abs(got - want) <= n.err + slack, (n.text(), got, want, n.err)
 
 
+def _one_step_bound_check(prog, fx, ideal, states, inputs):
+    """Step the fixed and the ideal program once from the same states and inputs; None when a
+    comparison decides differently in the two modes (another branch), else the nodes whose
+    finite error bound the fixed value exceeds."""
+    fx.S[:] = states
+    for s in prog.states:
+        ideal.S[s.index] = states[s.index] if s.type.is_bool else _real(s.read, states[s.index])
+    fx.step(inputs)
+    ideal.step(inputs)
+    if any(bool(fx.V[n.id]) != bool(ideal.V[n.id]) for n in prog.nodes if n.op is Op.CMP):
+        return None
+    bad = []
+    for n in prog.nodes:
+        if n.is_bool or not math.isfinite(n.err):
+            continue
+        got, want = _real(n, fx.V[n.id]), float(ideal.V[n.id])
+        if abs(got - want) > n.err + 1e-12 * max(1.0, abs(want)):
+            bad.append((n.text(), got, want, n.err))
+    return bad
+
+
+@pytest.fixture(scope="module")
+def ftc_traced():
+    from firmware_model.programs.registry import build_program
+
+    prog = build_program("ftc")
+    return prog, compile_program(prog, "fixed", trace=True), compile_program(prog, "ideal",
+                                                                              trace=True)
+
+
+def test_ftc_nodes_are_within_their_error_bounds_on_recorded_e3(ftc_traced):
+    """Issue 4's per-block check on the whole ftc program: the scans of a DINT closed-loop
+    E3 run (60 s, seed 0) are replayed one at a time from the recorded states and process
+    image through the fixed and the ideal program; every node whose analysed error bound is
+    finite is within it. (The analysis bounds 66 % of the numeric nodes; nine divisions have
+    a divisor whose bound reaches its smallest magnitude, and what depends on them, the
+    torques included, has no finite bound: docs/firmware.md.)"""
+    from firmware_model.programs.registry import make_fixed_controller
+    from hil.runner import run
+    from hil.scenarios import get_scenario
+
+    prog, fx, ideal = ftc_traced
+    ctrl = make_fixed_controller("ftc", mode="fixed", backend="python")
+    assert ctrl.program.text() == prog.text()
+    rec = []
+    step = ctrl.exe.step
+
+    def recording(inputs):
+        rec.append((list(ctrl.exe.S), list(inputs)))
+        return step(inputs)
+
+    ctrl.exe.step = recording
+    run(get_scenario("E3"), ctrl, seed=0, duration=60.0)
+    numeric = [n for n in prog.nodes if not n.is_bool]
+    assert sum(math.isfinite(n.err) for n in numeric) > 0.6 * len(numeric)
+    compared = 0
+    for k in range(5, len(rec), 20):
+        bad = _one_step_bound_check(prog, fx, ideal, *rec[k])
+        if bad is None:
+            continue
+        compared += 1
+        assert bad == [], (k, bad[:3])
+    assert compared > 0.7 * len(range(5, len(rec), 20))
+
+
+@given(data=st.data())
+def test_ftc_nodes_are_within_their_error_bounds_on_random_states_and_inputs(ftc_traced,
+                                                                             data):
+    """The same check from hypothesis-drawn states and process images anywhere inside their
+    declared ranges."""
+    prog, fx, ideal = ftc_traced
+    bad = _one_step_bound_check(prog, fx, ideal, draw_states(data, prog),
+                                draw_inputs(data, prog))
+    assert not bad, bad[:3]
+
+
 def test_error_bounds_are_not_vacuous():
     """The bounds are of the order of the formats' resolution, not arbitrarily large."""
     for name in PROGRAMS:

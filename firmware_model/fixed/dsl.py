@@ -327,7 +327,9 @@ class ProgramBuilder:
         n = Node(id=len(self.prog.nodes), op=op, args=tuple(args), type=qtype,
                  block=blk, attrs=dict(attrs or {}),
                  interval=interval if interval is not None else (qtype.lo, qtype.hi),
-                 err=float(err))
+                 # an error bound the propagation could not form (0 * inf, inf - inf) is no
+                 # bound at all: inf, never NaN (which max() and comparisons would ignore)
+                 err=float(err) if float(err) >= 0.0 else math.inf)
         if key is not None:
             self._cse[key] = n
         if site:
