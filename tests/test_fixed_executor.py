@@ -429,35 +429,13 @@ def _real(n, raw):
     return float(raw) if n.is_bool else raw * 2.0**-n.type.frac
 
 
-@pytest.mark.parametrize("name", list(PROGRAMS))
-@given(data=st.data())
-def test_fixed_is_within_the_error_bound_of_ideal(name, data):
-    prog, fx, ideal = built(name)
-    inputs = draw_inputs(data, prog)
-    states = draw_states(data, prog)
+def _one_step_bound_check(prog, fx, ideal, states, inputs):
+    """Step the fixed and the ideal program once from the same states and inputs. None when a
+    comparison decides differently in the two modes (another branch: the caller skips the
+    case); else the nodes that disagree: a BOOL that differs, or a value farther from the
+    ideal one than its error bound (a node without a finite bound is not checked)."""
     fx.reset()
     ideal.reset()
-    fx.S[:] = states
-    for s in prog.states:
-        ideal.S[s.index] = states[s.index] if s.type.is_bool else _real(s.read, states[s.index])
-    fx.step(inputs)
-    ideal.step(inputs)
-    # a comparison that decides differently in the two modes takes another branch: skip
-    if any(bool(fx.V[n.id]) != bool(ideal.V[n.id]) for n in prog.nodes if n.op is Op.CMP):
-        return
-    for n in prog.nodes:
-        if n.is_bool:
-            assert bool(fx.V[n.id]) == bool(ideal.V[n.id]), n.text()
-            continue
-        got, want = _real(n, fx.V[n.id]), float(ideal.V[n.id])
-        slack = 1e-12 * max(1.0, abs(want))       # float64 rounding of the ideal run
-        assert abs(got - want) <= n.err + slack, (n.text(), got, want, n.err)
-
-
-def _one_step_bound_check(prog, fx, ideal, states, inputs):
-    """Step the fixed and the ideal program once from the same states and inputs; None when a
-    comparison decides differently in the two modes (another branch), else the nodes whose
-    finite error bound the fixed value exceeds."""
     fx.S[:] = states
     for s in prog.states:
         ideal.S[s.index] = states[s.index] if s.type.is_bool else _real(s.read, states[s.index])
@@ -467,12 +445,28 @@ def _one_step_bound_check(prog, fx, ideal, states, inputs):
         return None
     bad = []
     for n in prog.nodes:
-        if n.is_bool or not math.isfinite(n.err):
+        if n.is_bool:
+            if bool(fx.V[n.id]) != bool(ideal.V[n.id]):
+                bad.append((n.text(), bool(fx.V[n.id]), bool(ideal.V[n.id])))
+            continue
+        if not math.isfinite(n.err):
             continue
         got, want = _real(n, fx.V[n.id]), float(ideal.V[n.id])
-        if abs(got - want) > n.err + 1e-12 * max(1.0, abs(want)):
+        slack = 1e-12 * max(1.0, abs(want))       # float64 rounding of the ideal run
+        if abs(got - want) > n.err + slack:
             bad.append((n.text(), got, want, n.err))
     return bad
+
+
+@pytest.mark.parametrize("name", list(PROGRAMS))
+@given(data=st.data())
+def test_fixed_is_within_the_error_bound_of_ideal(name, data):
+    prog, fx, ideal = built(name)
+    bad = _one_step_bound_check(prog, fx, ideal, draw_states(data, prog),
+                                draw_inputs(data, prog))
+    assert not bad, bad[:3]
+    # the small programs' bounds are all finite: every node was checked
+    assert all(math.isfinite(n.err) for n in prog.nodes if not n.is_bool)
 
 
 @pytest.fixture(scope="module")
