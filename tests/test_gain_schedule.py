@@ -88,3 +88,31 @@ def test_the_program_refreshes_the_same_slices_as_the_reference():
     # and the float controller runs the same schedule
     f = make_controller("ftc")
     assert isinstance(f.obs.gain, SlicedGainSchedule) and f.obs.gain.n == 5
+
+
+@pytest.mark.parametrize("slices", [1, 5])
+def test_the_block_interpolates_like_the_gain_file(gs, slices):
+    """The GainSchedule block alone (ideal mode): with one slice it is ``GainSet.interpolate``
+    on every scan; with five, after five scans at one operating point every entry is (to the
+    tables' quantisation, below 1e-8: the ideal mode reads the tables as stored)."""
+    from firmware_model.fixed.dsl import ProgramBuilder
+    from firmware_model.fixed.executor import compile_program
+    from firmware_model.fixed.targets import S7_1200
+    from firmware_model.programs.observers import gain_schedule_block
+
+    p = ProgramBuilder("sched", target=S7_1200)
+    vx = p.input("VX", -5.0, 5.0, frac=24)
+    w = p.input("W", -5.0, 5.0, frac=24)
+    g = gain_schedule_block(p, gs, vx, w, slices)
+    entries = scheduled_entries(gs)
+    for t, r, c in entries:
+        p.output(f"{t}_{r}_{c}", g[t][r][c])
+    prog = p.finish()
+    exe = compile_program(prog, "ideal")
+    for v, om in [(0.8, 0.3), (-1.3, -0.7), (2.6, 1.4)]:
+        raw = [round(v * 2**24), round(om * 2**24)]
+        for _ in range(slices):
+            exe.step(raw)
+        want = gs.interpolate(raw[0] * 2.0**-24, raw[1] * 2.0**-24)
+        for k, (t, r, c) in enumerate(entries):
+            assert exe.output_real(k) == pytest.approx(want[t][r, c], abs=1e-8), (t, r, c)
