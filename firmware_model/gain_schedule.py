@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["scheduled_entries", "schedule_slices", "SlicedGainSchedule", "TABLES"]
+from firmware_model.gains import TABLE_NAMES as TABLES
 
-#: The scheduled tables, in the order the program declares them.
-TABLES = ("L_x", "L_d", "L_w")
+__all__ = ["scheduled_entries", "entry_peak", "schedule_slices", "SlicedGainSchedule",
+           "TABLES"]
 
 
 def scheduled_entries(gainset) -> list[tuple[str, int, int]]:
@@ -40,14 +40,19 @@ def scheduled_entries(gainset) -> list[tuple[str, int, int]]:
     return out
 
 
+def entry_peak(gainset, entry: tuple[str, int, int]) -> float:
+    """The largest |value| of one scheduled entry over the grid."""
+    name, r, c = entry
+    return float(np.abs(np.asarray(gainset.tables[name], dtype=float)[:, :, r, c]).max())
+
+
 def schedule_slices(gainset, n: int) -> list[list[tuple[str, int, int]]]:
     """The positions of the sliced schedule: lists of up to ``n`` entries, by descending peak
     magnitude (ties in declaration order); entry j of each position is slice j."""
     if n < 1:
         raise ValueError(f"gain_slices must be >= 1, got {n!r}")
     entries = scheduled_entries(gainset)
-    peak = {e: float(np.abs(np.asarray(gainset.tables[e[0]])[:, :, e[1], e[2]]).max())
-            for e in entries}
+    peak = {e: entry_peak(gainset, e) for e in entries}
     order = sorted(entries, key=lambda e: -peak[e])
     return [order[i:i + n] for i in range(0, len(order), n)]
 

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 
 from firmware_model.controllers import make_controller
-from firmware_model.gain_schedule import SlicedGainSchedule, schedule_slices, scheduled_entries
+from firmware_model.gain_schedule import (
+    SlicedGainSchedule,
+    entry_peak,
+    schedule_slices,
+    scheduled_entries,
+)
 from firmware_model.gains import load_gains
 from firmware_model.programs.registry import make_fixed_controller
 from hil.runner import run
@@ -28,7 +33,7 @@ def test_every_scheduled_entry_is_in_exactly_one_slice(gs, n):
     assert len(flat) == len(set(flat)) == 55
     assert all(1 <= len(pos) <= n for pos in positions)
     # sorted by peak: a position's entries share one table format
-    peaks = [float(np.abs(np.asarray(gs.tables[t])[:, :, r, c]).max()) for t, r, c in flat]
+    peaks = [entry_peak(gs, e) for e in flat]
     assert peaks == sorted(peaks, reverse=True)
 
 
@@ -82,7 +87,7 @@ def test_the_program_refreshes_the_same_slices_as_the_reference():
     assert exe.state_real("sched_slot") == sched.slot
     gs = sched.gainset
     for t, r, c in scheduled_entries(gs):
-        peak = float(np.abs(np.asarray(gs.tables[t])[:, :, r, c]).max())
+        peak = entry_peak(gs, (t, r, c))
         got = exe.state_real(f"g_{t.replace('_', '')}_{r}_{c}")
         assert got == pytest.approx(sched.current[t][r, c], abs=1e-12 + 1e-9 * peak)
     # and the float controller runs the same schedule

@@ -30,7 +30,7 @@ from firmware_model.fixed.dsl import (
     to_int,
 )
 from firmware_model.fixed.mathlib import PI, sin_cos, wrap
-from firmware_model.gain_schedule import schedule_slices, scheduled_entries
+from firmware_model.gain_schedule import TABLES, entry_peak, schedule_slices, scheduled_entries
 from firmware_model.programs.model import implicit_reductions, nominal_rhs
 
 __all__ = ["gain_schedule_block", "observer_block", "output_error", "RANGES"]
@@ -102,8 +102,7 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
                 acc = term if acc is None else acc + term
             return acc
 
-        tables = {name: np.asarray(gainset.tables[name], dtype=float)
-                  for name in ("L_x", "L_d", "L_w")}
+        tables = {name: np.asarray(gainset.tables[name], dtype=float) for name in TABLES}
         value = {}
         if slices <= 1:
             for name, r, c in scheduled_entries(gainset):
@@ -137,7 +136,7 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
                     # on slot k, fresh is a convex combination of this entry's grid values:
                     # within the entry's own peak; an entry much smaller than its position's
                     # peak gets that as its format (a LIMIT that never acts)
-                    own = float(np.abs(tables[name][:, :, r, c]).max())
+                    own = entry_peak(gainset, (name, r, c))
                     small = 0.0 < own < OWN_FORMAT_BELOW * peak
                     # the state's range a little wider than the bound: the table values are
                     # rounded to nearest, the declared range is not
