@@ -3,8 +3,9 @@ against the exact floor square root over the whole DINT range [0, 2**31 - 1].
 
     python -m benchmarks.verify_isqrt
 
-Not a test (2**31 values: 697 s measured here, with the other core busy; 0 mismatches).
-``tests/test_fixed_isqrt.py`` checks every k^2 - 1, k^2, k^2 + 1 and random values in CI.
+Not a test (2**31 values, several minutes). ``tests/test_fixed_isqrt.py`` checks every
+k^2 - 1, k^2, k^2 + 1, every leaf boundary and random values in CI, and this vectorised copy
+against ``isqrt_plc`` itself.
 """
 
 from __future__ import annotations
@@ -13,18 +14,21 @@ import time
 
 import numpy as np
 
-from firmware_model.fixed.ir import DINT_MAX, ISQRT_NEWTON_STEPS
+from firmware_model.fixed.ir import DINT_MAX, ISQRT_LEAVES, ISQRT_NEWTON_STEPS
 
 
 def isqrt_plc_vec(n: np.ndarray) -> np.ndarray:
     """The same algorithm as ``isqrt_plc`` over an int64 array of non-negative values."""
-    thresholds = np.array([1 << (2 * j) for j in range(17)], dtype=np.int64)
-    j = np.searchsorted(thresholds, n, side="right")   # least j with n < 4**j
-    y = np.left_shift(np.int64(1), j.astype(np.int64))
+    thresholds = np.array([1 << (2 * j) for j in range(1, 16)], dtype=np.int64)
+    j = np.searchsorted(thresholds, n, side="right")   # leaf index: n < 4**(j+1)
+    c = np.array([cd[0] for cd in ISQRT_LEAVES], dtype=np.int64)[j]
+    d = np.array([cd[1] for cd in ISQRT_LEAVES], dtype=np.int64)[j]
     m = np.maximum(n, 1)
+    y = c + m // d
     for _ in range(ISQRT_NEWTON_STEPS):
-        y = np.minimum(y, (y + m // y) // 2)
-    return np.where(n == 0, 0, y)
+        y = (y + m // y) // 2
+    y = y - (m // y < y)
+    return np.where(n <= 0, 0, y)
 
 
 def main() -> int:

@@ -34,11 +34,9 @@ from importlib import metadata
 import numpy as np
 
 from firmware_model.fixed.ir import DINT_MAX, Node, Op, Program, Table, scale
+from firmware_model.fixed.lowering import shared_scalings, state_reads_in_place
 
-try:  # the PLC square root of the IR (a Newton iteration with a fixed step count)
-    from firmware_model.fixed.ir import ISQRT_NEWTON_STEPS
-except ImportError:  # pragma: no cover - older IR
-    ISQRT_NEWTON_STEPS = 5
+from firmware_model.fixed.ir import ISQRT_LEAVES, ISQRT_NEWTON_STEPS
 
 __all__ = ["ArrayType", "FbType", "Var", "Section", "Pou", "Syntax", "IrEmitter",
            "CodegenError", "generator_version", "real_literal", "int_literal", "r32",
@@ -246,6 +244,7 @@ class _Ctx:
         self.lines: list[str] = []
         self.level = 0
         self.temps: list[Var] = []
+        self.scaled: dict[tuple, str] = {}  # shared scalings already computed in this POU
 
 
 class IrEmitter:
@@ -262,6 +261,8 @@ class IrEmitter:
         self.lint = bool(getattr(prog.target, "allow_lint", False)) and not self.real
         self.version = generator_version() if version is None else version
         self.pnames = pou_names(prog)
+        self.shared = set() if self.real else shared_scalings(prog, self.lint)
+        self.in_place = state_reads_in_place(prog)
         self._assign_names()
         self._interfaces()
 
@@ -403,7 +404,20 @@ class IrEmitter:
         if n.op is Op.CONST:
             return self.lit(scale(n.attrs["value"], d))
         e = self.ref(n)
-        return e if d == 0 else self.pow2(e, d)
+        if d == 0:
+            return e
+        ctx = self.ctx
+        key = (ctx.block.name if ctx.block is not None else None, n.id, q)
+        if key not in self.shared:
+            return self.pow2(e, d)
+        if key not in ctx.scaled:  # first use in this POU: compute it once
+            name = self.namer.fresh(f"{self.names[n.id]}_q{q}" if q >= 0
+                                    else f"{self.names[n.id]}_qm{-q}", f"{n.id}q{q}")
+            ctx.temps.append(Var(name, "DINT", comment=f"{self.names[n.id]} in Q{q}, "
+                                                         f"shared by its users here"))
+            ctx.scaled[key] = self.sx.local(name)
+            self.emit(f"{ctx.scaled[key]} := {self.pow2(e, d)};")
+        return ctx.scaled[key]
 
     def local(self, n: Node) -> str:
         return self.sx.local(self.names[n.id])
@@ -435,6 +449,9 @@ class IrEmitter:
 
     # -- the visitor -------------------------------------------------------------------------
     def node(self, n: Node) -> None:
+        if n.op is Op.STATE and n.id in self.in_place:  # read the instance variable itself
+            self.ctx.expr[n.id] = self.sx.local(self.state_names[id(n.attrs["state"])])
+            return
         handler = getattr(self, f"on_{n.op.value}", None)
         if handler is None:
             self.fallback(n)
@@ -655,9 +672,11 @@ class IrEmitter:
         for n in b.nodes:
             if n.op is Op.CONST:
                 continue
-            v = Var(self.names[n.id], self.vtype(n), comment=self._node_comment(n))
-            (sec_out if n.id in outs else sec_temp).vars.append(v)
+            if n.id not in self.in_place:
+                v = Var(self.names[n.id], self.vtype(n), comment=self._node_comment(n))
+                (sec_out if n.id in outs else sec_temp).vars.append(v)
             self.node(n)
+        sec_temp.vars += ctx.temps
         if b.states:
             self.emit(self.sx.comment("state update (the values for the next scan)"))
         for st in b.states:
@@ -737,8 +756,9 @@ class IrEmitter:
             self.node(n)
         for st in p.program_states:
             n = st.read
-            sec_temp.vars.append(Var(self.names[n.id], self.vtype(n),
-                                     comment=self._node_comment(n)))
+            if n.id not in self.in_place:
+                sec_temp.vars.append(Var(self.names[n.id], self.vtype(n),
+                                         comment=self._node_comment(n)))
             self.node(n)
         called: set[str] = set()
         for n in p.nodes:
@@ -769,6 +789,7 @@ class IrEmitter:
         self.emit(f"{self.sx.indent}{ov} := {ov} OR {sf}[{si}];")
         self.emit("END_FOR;")
         sec_temp.vars.append(Var("SiteIndex", "INT", comment="loop index"))
+        sec_temp.vars += ctx.temps
         tabs = self.tables_used([n for n in p.nodes if n.block is None])
         sec_const = Section("constant", [self.table_var(t) for t in tabs])
         scal = [f"  {k}: {ascii_flat(v)}" for k, v in sorted(p.scaling.items())]
@@ -822,9 +843,9 @@ class IrEmitter:
             self.ctx.expr[nid] = f"{inst}.{self.names[nid]}"
 
     def isqrt_pou(self) -> Pou:
-        """floor(sqrt(N)) as ``ir.isqrt_plc``: a guess 2**j (the least j with N < 4**j) from
-        a binary IF cascade, then ``ISQRT_NEWTON_STEPS`` Newton steps in a FOR loop with
-        constant bounds."""
+        """floor(sqrt(N)) as ``ir.isqrt_plc``: a tangent-line guess chosen by a binary IF
+        cascade over the octave pairs, ``ISQRT_NEWTON_STEPS`` Newton steps and one
+        correction; straight-line, no loop."""
         L = self.sx.local
         fname = self.pnames["(isqrt)"]
         ind = self.sx.indent
@@ -834,7 +855,8 @@ class IrEmitter:
         def cascade(lo: int, hi: int, depth: int) -> None:
             pad = ind * depth
             if lo == hi:
-                body.append(f"{pad}{y} := {1 << lo};")
+                c, d = ISQRT_LEAVES[lo - 1]
+                body.append(f"{pad}{y} := {c} + {n} / {d};")
                 return
             mid = (lo + hi) // 2
             body.append(f"{pad}IF {n} < {4 ** mid} THEN")
@@ -843,24 +865,25 @@ class IrEmitter:
             cascade(mid + 1, hi, depth + 1)
             body.append(f"{pad}END_IF;")
 
-        body.append(ind + self.sx.comment("initial guess 2**j, the least j with N < 4**j"))
+        body.append(ind + self.sx.comment("guess: the tangent of sqrt inside the octave pair "
+                                          "4**(j-1) <= N < 4**j, never below the root"))
         cascade(1, 16, 1)
-        step = L("Step")
-        body += [f"{ind}FOR {step} := 1 TO {ISQRT_NEWTON_STEPS} DO",
-                 f"{ind * 2}{y} := " + self.sx.call("MIN", [("IN1", y),
-                                                           ("IN2", f"({y} + {n} / {y}) / 2")])
-                 + ";",
-                 f"{ind}END_FOR;",
+        body.append(ind + self.sx.comment(f"{ISQRT_NEWTON_STEPS} Newton steps, then the "
+                                          f"root or one more"))
+        body += [f"{ind}{y} := ({y} + {n} / {y}) / 2;"] * ISQRT_NEWTON_STEPS
+        body += [ind + self.sx.comment("Y * Y > N (without forming Y * Y): one too many"),
+                 f"{ind}IF {n} / {y} < {y} THEN",
+                 f"{ind * 2}{y} := {y} - 1;",
+                 f"{ind}END_IF;",
                  "END_IF;",
                  f"{self.sx.local(fname)} := {y};"]
         hdr = self.header(f"FUNCTION {fname}: integer square root, floor(sqrt(N)) for N in "
                           f"[0, 2147483647]",
-                          doc=f"As ir.isqrt_plc: a guess from a binary compare cascade, then "
-                              f"{ISQRT_NEWTON_STEPS} integer Newton steps Y := MIN(Y, "
-                              f"(Y + N / Y) / 2); exact, no data-dependent loop bound.")
+                          doc=f"As ir.isqrt_plc: a tangent-line guess from a binary compare "
+                              f"cascade, {ISQRT_NEWTON_STEPS} integer Newton steps "
+                              f"Y := (Y + N / Y) / 2 and one correction; exact, no loop.")
         secs = [Section("input", [Var("N", "DINT", comment=">= 0")]),
-                Section("temp", [Var("Y", "DINT", comment="the root"),
-                                 Var("Step", "INT", comment="Newton step")])]
+                Section("temp", [Var("Y", "DINT", comment="the root")])]
         return Pou("function", fname, hdr, secs, body, return_type="DINT", role="isqrt")
 
     def pous(self) -> list[Pou]:

@@ -3,13 +3,18 @@
 A visitor over the IR: each node is counted as the instructions its emitted ST needs (the
 codegen emits exactly one statement per node, ``codegen``), by class (``targets``):
 
-* every literal scaling of an operand (a DINT multiplication or division by 2**n) is one
-  word instruction; so is the node's own operation (add, multiply, divide, compare, select,
-  limit, min/max, abs, table access, the move of a state, an input or an output);
+* every literal scaling of a non-constant operand (a DINT multiplication or division by
+  2**n, ``lowering.operand_scalings``) is one word instruction, counted once per POU when
+  several nodes of the POU share it (``lowering.shared_scalings``); a constant is scaled
+  when it is written (a literal). The node's own operation is one word instruction (add,
+  multiply, divide, compare, select, limit, min/max, abs, table access, the move of an input
+  or an output, the copy of a state read that is not read in place,
+  ``lowering.state_reads_in_place``);
 * a saturation site adds a LIMIT, a compare and a Boolean OR (the overflow latch);
-* the integer square root (``ir.isqrt_plc``) is a guess from a binary compare cascade
-  (4 compares and one move on the executed path), five Newton steps of 4 word instructions
-  (a division, an add, a halving division, a MIN) and the zero guard (2): 27;
+* the integer square root (``ir.isqrt_plc``) is the zero guard and the result move (2), a
+  binary compare cascade (4 compares), the tangent guess (a division and an add), two
+  Newton steps of 3 word instructions (a division, an add, a halving division) and the
+  correction (a division, a compare, a decrement): 17 on the executed path;
 * on the REAL profile arithmetic (add, sub, mul, div, sqrt) is one floating-point
   instruction, scalings vanish, and moves/compares/selects stay word instructions.
 
@@ -23,12 +28,14 @@ from __future__ import annotations
 from collections import Counter
 from dataclasses import dataclass, field
 
-from firmware_model.fixed.ir import Node, Op, Program
+from firmware_model.fixed.ir import MAX_SHIFT, Node, Op, Program
+from firmware_model.fixed.lowering import (operand_scalings, pou_key, shared_scalings,
+                                           state_reads_in_place)
 from firmware_model.fixed.targets import Target
 
 __all__ = ["BlockCost", "ProgramCost", "program_cost", "ISQRT_WORD_OPS"]
 
-ISQRT_WORD_OPS = 5 + 5 * 4 + 2
+ISQRT_WORD_OPS = 2 + 4 + 2 + 2 * 3 + 3
 
 _WORD_ONE = {Op.ADD, Op.SUB, Op.NEG, Op.ABS, Op.MUL, Op.DIV, Op.MIN, Op.MAX, Op.LIMIT, Op.SEL,
              Op.CMP, Op.LOOKUP, Op.B2I, Op.STATE, Op.INPUT}
@@ -100,56 +107,62 @@ class ProgramCost:
         }
 
 
-def _scalings(n: Node) -> int:
-    """Literal scalings the node's emitted statement performs on its operands."""
-    op = n.op
-    if n.is_bool and op is not Op.CMP:
-        return 0
-    if op is Op.MUL:
-        sa, sb = n.attrs["pre"]
-        b_const = n.args[1].op is Op.CONST
-        return int(sa > 0) + int(sb > 0 and not b_const) + int(n.attrs["post"] > 0)
-    if op is Op.DIV:
-        return int(n.attrs["num"] != 0) + int(n.attrs["den"] > 0)
-    if op is Op.SQRT:
-        return int(n.attrs["pre"] != 0)
-    if op is Op.CMP:
-        q = n.attrs["q"]
-        return sum(1 for a in n.args if a.type.frac != q)
-    if op in (Op.ADD, Op.SUB, Op.MIN, Op.MAX, Op.NEG, Op.ABS, Op.LIMIT, Op.CAST):
-        return sum(1 for a in n.args if a.type.frac != n.type.frac)
-    if op is Op.SEL:
-        return sum(1 for a in n.args[1:] if a.type.frac != n.type.frac)
-    return 0
+def _literal_ops(d: int) -> int:
+    """Literal multiplications/divisions ``scale(x, d)`` needs (chunks of at most 2**30)."""
+    return -(-abs(d) // MAX_SHIFT)
 
 
-def _count(n: Node, target: Target, c: BlockCost) -> None:
-    op = n.op
-    c.ops[op.value] += 1
-    ins = c.instructions
-    if op is Op.CONST:
-        return  # an immediate operand
-    if op in (Op.AND, Op.OR, Op.NOT):
-        ins["bit"] += 1
-        return
-    if target.real:
-        if op in _REAL_MATH:
-            ins["real"] += 1
-        elif op is Op.CAST:
-            ins["real" if n.attrs.get("int") else "word"] += 1 if n.attrs.get("int") else 0
+class _Counter:
+    """Counts the nodes of one program the way ``codegen.emitter`` writes them."""
+
+    def __init__(self, prog: Program, target: Target):
+        self.target = target
+        self.lint = bool(target.allow_lint) and not target.real
+        self.shared = set() if target.real else shared_scalings(prog, self.lint)
+        self.in_place = state_reads_in_place(prog)
+        self.seen: set = set()
+
+    def scalings(self, n: Node) -> int:
+        words = 0
+        for a, q, sharable in operand_scalings(n, self.lint):
+            d = q - (a.type.frac if a is not n else n.type.frac + n.attrs["post"])
+            key = (pou_key(n), a.id, q)
+            if sharable and key in self.shared:
+                if key in self.seen:
+                    continue
+                self.seen.add(key)
+            words += _literal_ops(d)
+        return words
+
+    def count(self, n: Node, c: BlockCost) -> None:
+        op = n.op
+        c.ops[op.value] += 1
+        ins = c.instructions
+        if op is Op.CONST:
+            return  # an immediate operand
+        if op in (Op.AND, Op.OR, Op.NOT):
+            ins["bit"] += 1
+            return
+        if op is Op.STATE and n.id in self.in_place:
+            pass  # the instance variable itself is the operand
+        elif self.target.real:
+            if op in _REAL_MATH:
+                ins["real"] += 1
+            elif op is Op.CAST:
+                ins["real" if n.attrs.get("int") else "word"] += 1 if n.attrs.get("int") else 0
+            else:
+                ins["word"] += 1
         else:
-            ins["word"] += 1
-    else:
-        if op is Op.SQRT:
-            ins["word"] += ISQRT_WORD_OPS
-        elif op is Op.CAST:
-            pass  # its scaling is counted below
-        elif op in _WORD_ONE:
-            ins["word"] += 1
-        ins["word"] += _scalings(n)
-    if n.site is not None:
-        ins["word"] += 2  # LIMIT and the compare
-        ins["bit"] += 1   # the latch
+            if op is Op.SQRT:
+                ins["word"] += ISQRT_WORD_OPS
+            elif op is Op.CAST:
+                pass  # its scaling is counted below
+            elif op in _WORD_ONE:
+                ins["word"] += 1
+            ins["word"] += self.scalings(n)
+        if n.site is not None:
+            ins["word"] += 2  # LIMIT and the compare
+            ins["bit"] += 1   # the latch
 
 
 def program_cost(prog: Program, target: Target, period_ms: float | None = None) -> ProgramCost:
@@ -157,9 +170,9 @@ def program_cost(prog: Program, target: Target, period_ms: float | None = None) 
     period = target.default_period_ms if period_ms is None else float(period_ms)
     costs = {b.name: BlockCost(b.name) for b in prog.blocks}
     top = BlockCost("(top)")
+    counter = _Counter(prog, target)
     for n in prog.nodes:
-        c = costs[n.block.name] if n.block is not None else top
-        _count(n, target, c)
+        counter.count(n, costs[n.block.name] if n.block is not None else top)
     # moves: state commits, outputs, values passed between blocks
     passed = _passed_values(prog)
     for st in prog.states:

@@ -62,6 +62,7 @@ from dataclasses import dataclass, field
 __all__ = [
     "DINT_MAX", "MAX_SHIFT", "QType", "BOOL", "Op", "Node", "State", "Table", "Block", "Program",
     "trunc_div", "scale", "known_sign", "frac_for", "isqrt_plc", "ISQRT_NEWTON_STEPS",
+    "ISQRT_LEAVES",
     "FixedPointError", "RangeError", "TableFormatError",
 ]
 
@@ -128,30 +129,60 @@ def frac_for(magnitude: float, cap: int = MAX_FRAC) -> int:
     return max(MIN_FRAC, min(cap, f))
 
 
-#: Thresholds of the initial guess of ``isqrt_plc``: y0 = 2**j for the least j with n < 4**j.
-ISQRT_NEWTON_STEPS = 5
+#: Integer Newton steps of ``isqrt_plc`` after its tangent-line guess.
+ISQRT_NEWTON_STEPS = 2
+
+
+def _isqrt_leaves() -> tuple[tuple[int, int], ...]:
+    """Per octave pair j = 1..16 (4**(j-1) <= n < 4**j): the guess y0 = c + n / d, the
+    tangent of sqrt at m = 2 * 4**(j-1) with c = ceil(sqrt(m) / 2), d = floor(2 sqrt(m))."""
+    out = []
+    for j in range(1, 17):
+        m = 2 * 4 ** (j - 1)
+        c = math.isqrt(m // 4)
+        while 4 * c * c < m:
+            c += 1
+        out.append((c, math.isqrt(4 * m)))
+    return tuple(out)
+
+
+#: (c_j, d_j) of the guess of ``isqrt_plc``, j = 1..16.
+ISQRT_LEAVES = _isqrt_leaves()
 
 
 def isqrt_plc(n: int) -> int:
     """floor(sqrt(n)) for 0 <= n <= DINT_MAX, the way the generated ST computes it.
 
-    Initial guess y0 = 2**j with j the least integer such that n < 4**j (a short IF cascade
-    over the thresholds 4, 16, ..., 4**15 in ST), so sqrt(n) < y0 <= 2 sqrt(n); then
-    ``ISQRT_NEWTON_STEPS`` integer Newton steps y := MIN(y, (y + n / y) / 2), with truncating
-    divisions. The steps never go below floor(sqrt(n)) (the integer AM-GM inequality), the
-    MIN makes them monotone, and from a relative error <= 1 five steps reach a relative error
-    below 5e-8 (e -> e^2 / (2 (1 + e))), which for n < 2**31 leaves at most the n = k^2 - 1
-    overshoot that the fifth step removes. ``tests/test_fixed_ir.py`` checks it against
-    ``math.isqrt`` at every k^2 - 1, k^2 and k^2 + 1 of the DINT range. n = 0 gives 0.
+    1. n <= 0 gives 0.
+    2. A four-level IF cascade over the thresholds 4, 16, ..., 4**15 finds j, the least
+       integer with n < 4**j, and the guess is ``y0 = c_j + n / d_j`` (``ISQRT_LEAVES``): the
+       tangent of sqrt at m = 2 * 4**(j-1), the point that minimises its largest relative
+       error over [4**(j-1), 4**j) (3 / (2 sqrt 2) - 1 = 6.1 %). A tangent of a concave
+       function lies above it; c_j is rounded up and d_j down, and the truncating division
+       loses less than 1, so y0 >= floor(sqrt(n)).
+    3. ``ISQRT_NEWTON_STEPS`` (2) integer Newton steps y := (y + n / y) / 2, truncating. The
+       relative error goes 0.061 -> 1.9e-3 -> 1.7e-6 (e -> e^2 / (2 (1 + e))), so for
+       n < 2**31 the result is floor(sqrt(n)) or one more (never less: the integer AM-GM
+       inequality).
+    4. One correction: IF n / y < y THEN y := y - 1 (n / y < y is y * y > n without forming
+       y * y, which overflows DINT at y = 46341).
+
+    17 word instructions on the executed path (``cost.ISQRT_WORD_OPS``), against 27 for the
+    earlier power-of-two guess with five Newton steps. Exact: ``tests/test_fixed_isqrt.py``
+    checks every k^2 - 1, k^2 and k^2 + 1 of the DINT range and every leaf boundary;
+    ``python -m benchmarks.verify_isqrt`` checks all 2**31 values.
     """
     if n <= 0:
         return 0
-    j = 0
-    while n >= 1 << (2 * j):
+    j = 1
+    while j < 16 and n >= 1 << (2 * j):
         j += 1
-    y = 1 << j
+    c, d = ISQRT_LEAVES[j - 1]
+    y = c + n // d
     for _ in range(ISQRT_NEWTON_STEPS):
-        y = min(y, (y + n // y) // 2)
+        y = (y + n // y) // 2
+    if n // y < y:
+        y -= 1
     return y
 
 

@@ -1,6 +1,6 @@
 (* ======================================================================================
    FUNCTION TmvFtc_ISqrt: integer square root, floor(sqrt(N)) for N in [0, 2147483647]
-     As ir.isqrt_plc: a guess from a binary compare cascade, then 5 integer Newton steps Y := MIN(Y, (Y + N / Y) / 2); exact, no data-dependent loop bound.
+     As ir.isqrt_plc: a tangent-line guess from a binary compare cascade, 2 integer Newton steps Y := (Y + N / Y) / 2 and one correction; exact, no loop.
    Program: tiny, target s7-1200, profile fixed point, DINT only
    Generator: tmv-ftc codegen golden; gain hash sha256:golden
    Generated from the fixed-point IR; do not edit by hand, regenerate.
@@ -11,39 +11,38 @@ VAR_INPUT
 END_VAR
 VAR
     Y : DINT; (* the root *)
-    Step : INT; (* Newton step *)
 END_VAR
     IF N <= 0 THEN
         Y := 0;
     ELSE
-        (* initial guess 2**j, the least j with N < 4**j *)
+        (* guess: the tangent of sqrt inside the octave pair 4**(j-1) <= N < 4**j, never below the root *)
         IF N < 65536 THEN
             IF N < 256 THEN
                 IF N < 16 THEN
                     IF N < 4 THEN
-                        Y := 2;
+                        Y := 1 + N / 2;
                     ELSE
-                        Y := 4;
+                        Y := 2 + N / 5;
                     END_IF;
                 ELSE
                     IF N < 64 THEN
-                        Y := 8;
+                        Y := 3 + N / 11;
                     ELSE
-                        Y := 16;
+                        Y := 6 + N / 22;
                     END_IF;
                 END_IF;
             ELSE
                 IF N < 4096 THEN
                     IF N < 1024 THEN
-                        Y := 32;
+                        Y := 12 + N / 45;
                     ELSE
-                        Y := 64;
+                        Y := 23 + N / 90;
                     END_IF;
                 ELSE
                     IF N < 16384 THEN
-                        Y := 128;
+                        Y := 46 + N / 181;
                     ELSE
-                        Y := 256;
+                        Y := 91 + N / 362;
                     END_IF;
                 END_IF;
             END_IF;
@@ -51,36 +50,40 @@ END_VAR
             IF N < 16777216 THEN
                 IF N < 1048576 THEN
                     IF N < 262144 THEN
-                        Y := 512;
+                        Y := 182 + N / 724;
                     ELSE
-                        Y := 1024;
+                        Y := 363 + N / 1448;
                     END_IF;
                 ELSE
                     IF N < 4194304 THEN
-                        Y := 2048;
+                        Y := 725 + N / 2896;
                     ELSE
-                        Y := 4096;
+                        Y := 1449 + N / 5792;
                     END_IF;
                 END_IF;
             ELSE
                 IF N < 268435456 THEN
                     IF N < 67108864 THEN
-                        Y := 8192;
+                        Y := 2897 + N / 11585;
                     ELSE
-                        Y := 16384;
+                        Y := 5793 + N / 23170;
                     END_IF;
                 ELSE
                     IF N < 1073741824 THEN
-                        Y := 32768;
+                        Y := 11586 + N / 46340;
                     ELSE
-                        Y := 65536;
+                        Y := 23171 + N / 92681;
                     END_IF;
                 END_IF;
             END_IF;
         END_IF;
-        FOR Step := 1 TO 5 DO
-            Y := MIN(Y, (Y + N / Y) / 2);
-        END_FOR;
+        (* 2 Newton steps, then the root or one more *)
+        Y := (Y + N / Y) / 2;
+        Y := (Y + N / Y) / 2;
+        (* Y * Y > N (without forming Y * Y): one too many *)
+        IF N / Y < Y THEN
+            Y := Y - 1;
+        END_IF;
     END_IF;
     TmvFtc_ISqrt := Y;
 END_FUNCTION
@@ -119,10 +122,12 @@ VAR_TEMP
     t12 : DINT; (* Q12, [1, 10.0498047] *)
     t13 : DINT; (* Q16, [0, 10] *)
     t15 : DINT; (* Q16, [0.5, 10] *)
+    acc_state_prev_q24 : DINT; (* acc_state_prev in Q24, shared by its users here *)
 END_VAR
     acc_state_prev := acc_state;
     t4 := (X_sat / 16) * 41943;
-    t5 := (acc_state_prev * 2) + (t4 / 1024);
+    acc_state_prev_q24 := (acc_state_prev * 2);
+    t5 := acc_state_prev_q24 + (t4 / 1024);
     acc_next := t5;
     IF acc_next > 1677721600 THEN
         acc_next := 1677721600;
@@ -131,7 +136,7 @@ END_VAR
         acc_next := (-1677721600);
         SatFlags[1] := TRUE;
     END_IF;
-    t7 := SEL(G, (acc_state_prev * 2), acc_next);
+    t7 := SEL(G, acc_state_prev_q24, acc_next);
     t8 := (t7 / 2);
     t9 := ABS(acc_state_prev);
     t11 := t9 + 8388608;
