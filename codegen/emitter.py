@@ -34,7 +34,7 @@ from importlib import metadata
 import numpy as np
 
 from firmware_model.fixed.ir import DINT_MAX, Node, Op, Program, Table, scale
-from firmware_model.fixed.lowering import shared_scalings, state_reads_in_place
+from firmware_model.fixed.lowering import aliases, shared_scalings, state_reads_in_place
 
 from firmware_model.fixed.ir import ISQRT_LEAVES, ISQRT_NEWTON_STEPS
 
@@ -263,6 +263,9 @@ class IrEmitter:
         self.pnames = pou_names(prog)
         self.shared = set() if self.real else shared_scalings(prog, self.lint)
         self.in_place = state_reads_in_place(prog)
+        self.aliases = {} if self.real else aliases(prog)  # REAL: the constant is a factor
+        #: nodes the ST writes no statement for (their expression is another variable)
+        self.no_var = self.in_place | set(self.aliases)
         self._assign_names()
         self._interfaces()
 
@@ -451,6 +454,9 @@ class IrEmitter:
     def node(self, n: Node) -> None:
         if n.op is Op.STATE and n.id in self.in_place:  # read the instance variable itself
             self.ctx.expr[n.id] = self.sx.local(self.state_names[id(n.attrs["state"])])
+            return
+        if n.id in self.aliases:  # a product by a raw 1: the operand's variable
+            self.ctx.expr[n.id] = self.ref(self.aliases[n.id])
             return
         handler = getattr(self, f"on_{n.op.value}", None)
         if handler is None:
@@ -672,7 +678,7 @@ class IrEmitter:
         for n in b.nodes:
             if n.op is Op.CONST:
                 continue
-            if n.id not in self.in_place:
+            if n.id not in self.no_var:
                 v = Var(self.names[n.id], self.vtype(n), comment=self._node_comment(n))
                 (sec_out if n.id in outs else sec_temp).vars.append(v)
             self.node(n)
@@ -765,8 +771,9 @@ class IrEmitter:
             if n.block is None:
                 if n.op in (Op.INPUT, Op.CONST) or n.id in ctx.expr:
                     continue
-                sec_temp.vars.append(Var(self.names[n.id], self.vtype(n),
-                                         comment=self._node_comment(n)))
+                if n.id not in self.no_var:
+                    sec_temp.vars.append(Var(self.names[n.id], self.vtype(n),
+                                             comment=self._node_comment(n)))
                 self.node(n)
             elif n.block.name not in called:
                 called.add(n.block.name)

@@ -35,6 +35,7 @@ from firmware_model.fixed.dsl import (
 from firmware_model.fixed.executor import MODES, compile_program, python_source
 from firmware_model.fixed.ir import Op, scale, trunc_div
 from firmware_model.fixed.targets import LINT_TARGET, S7_1200
+from firmware_model.reference.observers import ObserverGains
 
 _REL = {"lt": lambda a, b: a < b, "le": lambda a, b: a <= b, "gt": lambda a, b: a > b,
         "ge": lambda a, b: a >= b, "eq": lambda a, b: a == b, "ne": lambda a, b: a != b}
@@ -659,22 +660,26 @@ def test_small_program_steps_traced_memory_does_not_grow():
 def test_ftc_step_traced_memory_does_not_grow(ftc_fixed):
     """tracemalloc on the full program: only a few steps. tracemalloc looks up the line
     number of every allocation, a linear scan of the line table of the step function (5600
-    lines for ftc), so a traced step takes about 1.5 s instead of 0.25 ms; the 10 000-step
-    check is the getallocatedblocks one above."""
+    lines for ftc), so a traced step is about 1000 times slower; the 10 000-step check is
+    the getallocatedblocks one above. The gain schedule refreshes each gain state once per
+    cycle of ``gain_slices`` scans and holds the same int object in between, so the traced
+    warm-up and the measurement are one cycle each: every state's value has then been
+    replaced under tracing once before the base is taken."""
     prog, exe = ftc_fixed
+    cycle = ObserverGains().gain_slices
     images = ftc_images(prog)
     exe.reset()
     _run(exe, images, 200)
     gc.collect()
     tracemalloc.start()
     try:
-        _run(exe, images, 1)
+        _run(exe, images, cycle)
         base, _ = tracemalloc.get_traced_memory()
-        _run(exe, images, 2)
+        _run(exe, images, cycle)
         cur, _ = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert cur - base <= 300, f"traced memory grew by {cur - base} bytes over 2 steps"
+    assert cur - base <= 300, f"traced memory grew by {cur - base} bytes over {cycle} steps"
 
 
 # -- (e) determinism, source dump -----------------------------------------------------------

@@ -9,7 +9,8 @@ codegen emits exactly one statement per node, ``codegen``), by class (``targets`
   when it is written (a literal). The node's own operation is one word instruction (add,
   multiply, divide, compare, select, limit, min/max, abs, table access, the move of an input
   or an output, the copy of a state read that is not read in place,
-  ``lowering.state_reads_in_place``);
+  ``lowering.state_reads_in_place``); a product by a constant raw 1 is its operand's
+  variable (``lowering.aliases``): none;
 * a saturation site adds a LIMIT, a compare and a Boolean OR (the overflow latch);
 * the integer square root (``ir.isqrt_plc``) is the zero guard and the result move (2), a
   binary compare cascade (4 compares), the tangent guess (a division and an add), two
@@ -29,8 +30,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from firmware_model.fixed.ir import MAX_SHIFT, Node, Op, Program
-from firmware_model.fixed.lowering import (operand_scalings, pou_key, shared_scalings,
-                                           state_reads_in_place)
+from firmware_model.fixed.lowering import (aliases, operand_scalings, pou_key,
+                                           shared_scalings, state_reads_in_place)
 from firmware_model.fixed.targets import Target
 
 __all__ = ["BlockCost", "ProgramCost", "program_cost", "ISQRT_WORD_OPS"]
@@ -120,6 +121,7 @@ class _Counter:
         self.lint = bool(target.allow_lint) and not target.real
         self.shared = set() if target.real else shared_scalings(prog, self.lint)
         self.in_place = state_reads_in_place(prog)
+        self.aliases = {} if target.real else aliases(prog)
         self.seen: set = set()
 
     def scalings(self, n: Node) -> int:
@@ -138,8 +140,8 @@ class _Counter:
         op = n.op
         c.ops[op.value] += 1
         ins = c.instructions
-        if op is Op.CONST:
-            return  # an immediate operand
+        if op is Op.CONST or n.id in self.aliases:
+            return  # an immediate operand; the operand's own variable
         if op in (Op.AND, Op.OR, Op.NOT):
             ins["bit"] += 1
             return

@@ -36,11 +36,14 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Sequence
+from fractions import Fraction
 
 from firmware_model.fixed.ir import (
     BOOL,
     DINT_MAX,
+    MAX_FRAC,
     MAX_SHIFT,
+    MIN_FRAC,
     Block,
     FixedPointError,
     Node,
@@ -62,6 +65,33 @@ __all__ = ["ProgramBuilder", "Sig", "StateSig", "TableRef", "minimum", "maximum"
 
 #: A product with a constant is split when the plain one would drop this many signal bits.
 SPLIT_MIN_SHIFT = 8
+
+#: A constant product becomes ``(a * N) / D`` (``ProgramBuilder._ratio_mul``) when the
+#: constant is N / D * 2**p exactly with this many significant bits kept or more.
+RATIO_MIN_BITS = 20
+#: The largest denominator ``_ratio_of`` tries.
+RATIO_MAX_DEN = 1 << 12
+
+
+def _ratio_of(c: float) -> tuple[int, int, int] | None:
+    """(N, D, p) with c == N / D * 2**p to the last bit of the double (N signed and odd or
+    D odd, D > 0), when min(31 - bits(N), 31 - log2(D)) >= RATIO_MIN_BITS; else None."""
+    if c == 0.0 or not math.isfinite(c):
+        return None
+    f = Fraction(c).limit_denominator(RATIO_MAX_DEN)
+    if f == 0 or abs(float(f) - c) > abs(c) * 2.0**-52:
+        return None
+    N, D, p = f.numerator, f.denominator, 0
+    while N % 2 == 0:
+        N //= 2
+        p += 1
+    while D % 2 == 0:
+        D //= 2
+        p -= 1
+    if min(31 - abs(N).bit_length(), 31 - math.log2(D)) < RATIO_MIN_BITS or D == 1 and abs(N) == 1:
+        return None
+    return N, D, p
+
 
 #: Constants keep up to this many fraction bits (they are re-quantised where they are used).
 MAX_CONST_FRAC = 60
@@ -288,6 +318,17 @@ class ProgramBuilder:
             yield
         finally:
             self._enable = prev
+
+    @contextlib.contextmanager
+    def plain_products(self):
+        """Products with constants made inside are plain (no ratio form, no split), where
+        the caller knows the bits they drop do not matter (``mathlib.horner``)."""
+        prev = self.split_const_products
+        self.split_const_products = False
+        try:
+            yield
+        finally:
+            self.split_const_products = prev
 
     @contextlib.contextmanager
     def block(self, name: str, doc: str = "", source: str = "", equations: str = ""):
@@ -539,10 +580,46 @@ class ProgramBuilder:
                 and plain.node.attrs["pre"][0] >= SPLIT_MIN_SHIFT
                 and not getattr(self.target, "allow_lint", False)
                 and not getattr(self.target, "real", False)):
-            # the plain product drops many bits of the signal: split it (the plain node is
-            # left unused and removed by finish())
+            # the plain product drops many bits of the signal: a ratio of small integers
+            # if the constant is one, else split it (the plain node is left unused and
+            # removed by finish())
+            ratio = self._ratio_mul(a, b)
+            if ratio is not None:
+                return ratio
             return self._split_mul(a, b, force=True)
         return plain
+
+    def _ratio_mul(self, a: Sig, b: Sig) -> Sig | None:
+        """a * c for a constant c = N / D * 2**p exactly (small integers N, D > 0, found by
+        ``_ratio_of``) as ``(a * N) / D``: a MUL by the integer N (pre-shifting a by about
+        the bits of N) and a DIV by the constant D whose numerator is first scaled up to the
+        full DINT width; 2**p is free (the quotient's format). Two to four word instructions
+        against about ten for the split multiply; it keeps min(31 - bits(N), 31 - log2(D))
+        significant bits (``RATIO_MIN_BITS`` or more), where the plain product keeps about
+        15. None when c is not such a ratio."""
+        nb = b.node
+        c = float(nb.attrs["real"])
+        r = _ratio_of(c)
+        if r is None:
+            return None
+        N, D, p = r
+        t = a if N == 1 else self._plain_mul(a, self.const(float(N), 0))
+        nt = t.node
+        qt = nt.type.frac
+        amag = max(nt.type.mag, 1)
+        m = min(MAX_SHIFT, int(math.floor(math.log2(DINT_MAX / amag))))
+        while m > -MAX_SHIFT and qt + m - p > MAX_FRAC:
+            m -= 1
+        q = qt + m - p
+        if not (MIN_FRAC <= q <= MAX_FRAC):
+            return None
+        nd = self.const(D * 2.0**-p, p).node   # raw D exactly
+        if nd.type.lo != D:
+            return None
+        self._check_shift(m, "div")
+        lo, hi = (trunc_div(scale(nt.type.lo, m), D), trunc_div(scale(nt.type.hi, m), D))
+        err = nt.err * (2.0**p / D) + _lsb(q)
+        return self._finish_numeric(Op.DIV, (nt, nd), q, (lo, hi), err, {"num": m, "den": 0})
 
     def _split_mul(self, a: Sig, b: Sig, force: bool = False) -> Sig:
         """a * b as a_hi * b + a_lo * b (a split multiply in 32-bit operations): a_hi is a

@@ -15,6 +15,9 @@ compute the same integers without it.
 * **Shared scalings** (``shared_scalings``): a (POU, operand, format) that two or more nodes
   of the same POU (one block, or the top level) ask for is computed once into a temporary at
   its first use. One word instruction either way for the first use; the others cost none.
+* **Aliases** (``aliases``): a product with a constant whose raw value is 1 and no operand
+  scaling has the raw value of its other operand (only the format's label differs), so the
+  ST uses that operand's variable and writes no statement.
 * **State reads in place** (``state_reads_in_place``): a state's value at the start of the
   scan is its instance variable until the commit at the end of the POU, so the ST reads the
   variable itself instead of copying it to a temporary, unless the read is the next value of
@@ -29,7 +32,7 @@ from collections import Counter
 from firmware_model.fixed.ir import DINT_MAX, Node, Op, Program
 
 __all__ = ["Scaling", "operand_scalings", "shared_scalings", "state_reads_in_place",
-           "pou_key"]
+           "aliases", "pou_key"]
 
 #: (operand, target frac, sharable). Not sharable: a scaling applied to something other than
 #: the operand's own DINT value (a LINT numerator, a CAST's pre-limited local).
@@ -112,17 +115,40 @@ def shared_scalings(prog: Program, lint: bool = False) -> set[tuple[str | None, 
 def state_reads_in_place(prog: Program) -> set[int]:
     """Ids of the STATE read nodes the ST references as the state variable itself."""
     commits = {st.next.id for st in prog.states}
-    crossing: set[int] = set()
-    for n in prog.nodes:
-        for a in n.args:
-            if a.block is not n.block:
-                crossing.add(a.id)
-    for st in prog.states:
-        if st.next.block is not st.block:
-            crossing.add(st.next.id)
-    for _name, n, _doc in prog.outputs:
-        if n.block is not None:
-            crossing.add(n.id)
+    crossing = _crossing(prog, top_outputs=False)
     return {n.id for n in prog.nodes
             if n.op is Op.STATE and n.site is None and n.id not in commits
             and (n.block is None or n.id not in crossing)}
+
+
+def _crossing(prog: Program, top_outputs: bool = True) -> set[int]:
+    """Ids of the nodes used outside their POU (a block's VAR_OUTPUT) or as an output (a
+    top-level node that is an output only when ``top_outputs``)."""
+    out: set[int] = set()
+    for n in prog.nodes:
+        for a in n.args:
+            if a.block is not n.block:
+                out.add(a.id)
+    for st in prog.states:
+        if st.next.block is not st.block:
+            out.add(st.next.id)
+    for _name, n, _doc in prog.outputs:
+        if top_outputs or n.block is not None:
+            out.add(n.id)
+    return out
+
+
+def aliases(prog: Program) -> dict[int, Node]:
+    """Node id -> the node whose variable the ST reads in its place (see the module
+    docstring); never a saturation site, a state's next value or a value leaving its POU."""
+    commits = {st.next.id for st in prog.states}
+    crossing = _crossing(prog)
+    out: dict[int, Node] = {}
+    for n in prog.nodes:
+        if (n.op is not Op.MUL or n.site is not None or n.id in commits or n.id in crossing
+                or n.attrs["pre"] != (0, 0) or n.attrs["post"]):
+            continue
+        a, b = n.args
+        if b.op is Op.CONST and b.attrs["value"] == 1 and a.op is not Op.CONST:
+            out[n.id] = out.get(a.id, a)
+    return out

@@ -52,11 +52,21 @@ def _fit(kind: str) -> tuple[float, ...]:
 
 
 def horner(z: Sig, coeffs) -> Sig:
-    """c0 + c1 z + c2 z^2 + ... by Horner's rule."""
+    """c0 + c1 z + c2 z^2 + ... by Horner's rule.
+
+    The innermost product c_n z is a plain product even where the program splits products
+    with constants (``ProgramBuilder.plain_products``): c_n is the smallest coefficient
+    (2e-9 for cos, 2.4e-8 for sin, 1.6e-3 for atan), so the bits the plain product drops from
+    z cost an absolute error of |c_n| 2**-15 |z|max, which the outer steps only shrink."""
     b = z.b
     acc = b.const(coeffs[-1])
-    for c in reversed(coeffs[:-1]):
-        acc = acc * z + b.const(c)
+    for k, c in enumerate(reversed(coeffs[:-1])):
+        if k == 0:
+            with b.plain_products():
+                prod = acc * z
+        else:
+            prod = acc * z
+        acc = prod + b.const(c)
     return acc
 
 

@@ -38,9 +38,10 @@ def warmup_updates(t_warmup: float, period: float) -> int:
 
 def fdi_block(p: ProgramBuilder, params, gains, y, new, x, f_p, f_w, armed: Sig,
               running: Sig, faulty):
-    """Returns (valid', f_p', faulty'): the channels the observer may use this scan, the
-    position-fault estimate and the latched fault flags. ``running``: the estimator has
-    started (the tests only run then)."""
+    """Returns (valid', f_p', faulty', (sin, cos)): the channels the observer may use this
+    scan, the position-fault estimate, the latched fault flags, and sin/cos of the heading
+    estimate x[2] (the observer's first step needs the same values and takes these).
+    ``running``: the estimator has started (the tests only run then)."""
     veh = params.vehicle
     T = params.timing.controller_period
     g = gains
@@ -111,5 +112,5 @@ def fdi_block(p: ProgramBuilder, params, gains, y, new, x, f_p, f_w, armed: Sig,
             flag = armed & (fired[i] | envelope)
             flags[i] = faulty[i] | flag
             valid[i] = new[i] & ~(armed & (flags[i] | pending[i]))
-    return valid, fp, flags
+    return valid, fp, flags, (s, c)
 

@@ -105,12 +105,12 @@ def build(params, gains, target=S7_1200, gainset=None):
     # zero until the estimator runs).
     y_run = [select(started, y[i], xs[i]) for i in range(3)] + \
         [select(started, y[3 + j], p.const(0.0)) for j in (0, 1)]
-    valid, fp, flags = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed, started,
-                                 faulty)
+    valid, fp, flags, sc_x2 = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed,
+                                        started, faulty)
     with p.enabled(started):
         sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices)
         x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
-                                        u_eff)
+                                        u_eff, sin_cos_x2=sc_x2)
     zero = p.const(0.0)
     x_init = [y[0], y[1], y[2], zero, zero, zero]
     x_new = [select(started, x_o[i], select(init, x_init[i], xs[i])) for i in range(6)]

@@ -16,6 +16,8 @@ implicit friction step, ``model.implicit_reductions``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from firmware_model.fixed.dsl import (
@@ -29,6 +31,7 @@ from firmware_model.fixed.dsl import (
     sqrt,
     to_int,
 )
+from firmware_model.fixed.ir import DINT_MAX
 from firmware_model.fixed.mathlib import PI, sin_cos, wrap
 from firmware_model.gain_schedule import TABLES, entry_peak, schedule_slices, scheduled_entries
 from firmware_model.programs.model import implicit_reductions, nominal_rhs
@@ -138,13 +141,17 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
                     # peak gets that as its format (a LIMIT that never acts)
                     own = entry_peak(gainset, (name, r, c))
                     small = 0.0 < own < OWN_FORMAT_BELOW * peak
+                    val = bound(fresh, -own, own) if small else fresh
                     # the state's range a little wider than the bound: the table values are
-                    # rounded to nearest, the declared range is not
+                    # rounded to nearest, the declared range is not; its format is the
+                    # value's when that fits (no rescaling between the two)
                     lim = (own if small else peak) * (1.0 + 2.0**-12)
+                    qv = val.node.type.frac
                     g = p.state(f"g_{name.replace('_', '')}_{r}_{c}", -lim, lim,
                                 init=float(rest[name][r, c]),
+                                frac=qv if math.ceil(lim * 2.0**qv) <= DINT_MAX else None,
                                 doc=f"{name}[{r}][{c}], refreshed on slot {k}")
-                    cur = select(now[k], bound(fresh, -own, own) if small else fresh, g)
+                    cur = select(now[k], val, g)
                     g.next(cur)
                     value[(name, r, c)] = cur
         out = {}
@@ -207,9 +214,12 @@ def _matvec(p: ProgramBuilder, row, ev):
     return acc
 
 
-def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_w, u_eff):
+def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_w, u_eff,
+                   sin_cos_x2=None):
     """One scan of the observer hierarchy. ``x`` (6), ``d`` (rows 3-5), ``f_w`` (2) are this
-    scan's values at the start; returns (x+, d+, f_w+)."""
+    scan's values at the start; returns (x+, d+, f_w+). ``sin_cos_x2``: (sin, cos) of x[2]
+    computed by an earlier block (the fault isolation needs them too), used for the first
+    step instead of computing them again."""
     veh = params.vehicle
     T = params.timing.controller_period
     n = og.substeps
@@ -226,8 +236,10 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
         Lx, Ld, Lw = gains["L_x"], gains["L_d"], gains["L_w"]
         v = None
         for k in range(n):
-            th = wrap(x[2]) if k else x[2]
-            s, c = sin_cos(th)
+            if k == 0 and sin_cos_x2 is not None:
+                s, c = sin_cos_x2
+            else:
+                s, c = sin_cos(wrap(x[2]) if k else x[2])
             e = output_error(p, veh, y, valid, x, f_p, fw, c, s)
             if v is None:
                 v = _sliding_term(p, og, T, e)
