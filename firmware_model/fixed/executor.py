@@ -17,6 +17,11 @@ Modes:
 * ``"ideal"``: the same program in float64 with exact constants: the "exact real arithmetic"
   the range analysis bounds the fixed-point error against.
 
+The source is generated twice: the first pass counts which operand scalings (node, format)
+are asked for more than once, and the second computes each of those once, at its first use,
+into a local ``s<id>_<q>``. A product by the constant 1 is a copy, and a division by a
+positive constant is written without temporaries. None of this changes a value.
+
 Set ``TMV_FTC_DUMP_EXECUTOR=<dir>`` to write the generated source there (file name
 ``<program>_<mode>.py``) so that tracebacks point at readable code.
 """
@@ -26,6 +31,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+from collections import Counter
 from pathlib import Path
 
 from firmware_model.fixed.ir import Node, Op, Program, known_sign, scale
@@ -52,12 +58,16 @@ def _trunc_shift(x: str, k: int, sign: int) -> str:
 
 
 class _Emitter:
-    def __init__(self, prog: Program, mode: str, trace: bool):
+    def __init__(self, prog: Program, mode: str, trace: bool, shared: frozenset = frozenset()):
         self.p = prog
         self.mode = mode
         self.trace = trace
         self.lines: list[str] = []
         self.tmp = 0
+        #: (node id, frac) scalings asked for more than once: computed once, at the first use
+        self.shared = shared
+        self.requests: Counter = Counter()
+        self.done: set = set()
 
     # -- helpers ---------------------------------------------------------------------------
     def ref(self, n: Node) -> str:
@@ -80,9 +90,16 @@ class _Emitter:
         d = q - n.type.frac
         if d == 0:
             return name
-        if d > 0:
-            return f"({name} * {1 << d})"
-        return _trunc_shift(name, -d, known_sign(n.type))
+        expr = f"({name} * {1 << d})" if d > 0 else _trunc_shift(name, -d, known_sign(n.type))
+        key = (n.id, q)
+        self.requests[key] += 1
+        if key not in self.shared:
+            return expr
+        var = f"s{n.id}_{q}" if q >= 0 else f"s{n.id}_m{-q}"
+        if key not in self.done:
+            self.done.add(key)
+            self.emit(f"{var} = {expr}")
+        return var
 
     def r32(self, expr: str) -> str:
         return f"_r32({expr})" if self.mode == "real32" else expr
@@ -151,6 +168,8 @@ class _Emitter:
                     self.emit(f"{t} = {x} * {y}")
                     sign = known_sign(a[0].type) * known_sign(a[1].type)
                     self.emit(f"{v} = {_trunc_shift(t, post, sign)}")
+                elif a[1].op is Op.CONST and y in ("1", "(-1)"):
+                    self.emit(f"{v} = {x}" if y == "1" else f"{v} = -{x}")
                 else:
                     self.emit(f"{v} = {x} * {y}")
             else:
@@ -160,6 +179,21 @@ class _Emitter:
                 m, k = n.attrs["num"], n.attrs["den"]
                 x = self.scaled(a[0], a[0].type.frac + m)
                 y = self.scaled(a[1], a[1].type.frac - k)
+                if a[1].op is Op.CONST and int(y.strip("()")) > 0:
+                    # a positive constant divisor: the numerator's sign decides the rounding
+                    sign = known_sign(a[0].type)
+                    tx = f"t{self.tmp}"
+                    self.tmp += 1
+                    if sign > 0:
+                        self.emit(f"{v} = {x} // {y}")
+                    else:
+                        self.emit(f"{tx} = {x}")
+                        self.emit(f"{v} = {tx} // {y} if {tx} >= 0 else -(-{tx} // {y})")
+                    if n.site is not None:
+                        self.site(n)
+                    if self.trace:
+                        self.emit(f"V[{n.id}] = {v}")
+                    return
                 tx, ty = f"t{self.tmp}", f"t{self.tmp + 1}"
                 self.tmp += 2
                 self.emit(f"{tx} = {x}")
@@ -256,7 +290,10 @@ def python_source(prog: Program, mode: str = "fixed", trace: bool = False) -> st
     """The Python source of the program's step function (what ``compile_program`` execs)."""
     if mode not in MODES:
         raise ValueError(f"unknown executor mode {mode!r}; expected one of {MODES!r}")
-    return _Emitter(prog, mode, trace).source()
+    first = _Emitter(prog, mode, trace)
+    first.source()
+    shared = frozenset(k for k, c in first.requests.items() if c > 1)
+    return _Emitter(prog, mode, trace, shared).source()
 
 
 class ProgramInspection:
