@@ -24,11 +24,38 @@ settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHES
 
 
 # -- the property suite (issue 7): marker and example counts --------------------------------
-def pytest_terminal_summary(terminalreporter):
+# Under pytest-xdist (``-n 2``) every worker counts its own examples; each hands its counts to
+# the controller when it finishes (``workeroutput``), and the controller prints the sums.
+_WORKER_COUNTS: dict[str, int] = {}
+
+
+def _own_counts() -> dict[str, int]:
     import sys
 
     mod = sys.modules.get("property_budget")
-    counts = dict(getattr(mod, "PROPERTY_EXAMPLES", {}))
+    return dict(getattr(mod, "PROPERTY_EXAMPLES", {}))
+
+
+def pytest_sessionfinish(session):
+    workeroutput = getattr(session.config, "workeroutput", None)
+    if workeroutput is not None:  # an xdist worker
+        workeroutput["property_examples"] = _own_counts()
+
+
+try:
+    import xdist  # noqa: F401 - only its presence matters: it defines the hook below
+except ImportError:  # pragma: no cover - the [test] extra installs it
+    pass
+else:
+    def pytest_testnodedown(node, error):  # xdist controller: one worker finished
+        for k, v in getattr(node, "workeroutput", {}).get("property_examples", {}).items():
+            _WORKER_COUNTS[k] = _WORKER_COUNTS.get(k, 0) + v
+
+
+def pytest_terminal_summary(terminalreporter):
+    counts = _own_counts()
+    for k, v in _WORKER_COUNTS.items():
+        counts[k] = counts.get(k, 0) + v
     if counts:
         terminalreporter.write_sep("-", "property examples run")
         for k in sorted(counts):
