@@ -130,3 +130,14 @@ def test_state_reads_in_place_are_not_copied_and_aliases_have_no_statement(ftc):
             assert assigned[em.names[n.id]] == 0, n.text()
     # and the emitted program still computes what the executor computes: the ST
     # interpreter comparison of ``tests/test_codegen_interpreter.py`` runs this program
+
+
+def test_the_dint_floor_is_below_the_measured_dint_cost():
+    """``benchmarks/dint_floor.py`` (the bound docs/firmware.md cites) runs, and its floor is
+    a floor: below what the DINT build costs, above what the REAL build's instruction count
+    alone would cost at the word time."""
+    from benchmarks.dint_floor import dint_floor
+
+    r = dint_floor("ftc")
+    rb = r["real_build"]
+    assert (rb["word"] + rb["real"]) * 1.7 < r["floor_us"] < r["dint_measured_us"]
