@@ -33,10 +33,17 @@ from importlib import metadata
 
 import numpy as np
 
-from firmware_model.fixed.ir import DINT_MAX, Node, Op, Program, Table, scale
+from firmware_model.fixed.ir import (
+    DINT_MAX,
+    ISQRT_LEAVES,
+    ISQRT_NEWTON_STEPS,
+    Node,
+    Op,
+    Program,
+    Table,
+    scale,
+)
 from firmware_model.fixed.lowering import aliases, shared_scalings, state_reads_in_place
-
-from firmware_model.fixed.ir import ISQRT_LEAVES, ISQRT_NEWTON_STEPS
 
 __all__ = ["ArrayType", "FbType", "Var", "Section", "Pou", "Syntax", "IrEmitter",
            "CodegenError", "generator_version", "real_literal", "int_literal", "r32",

@@ -30,8 +30,13 @@ from collections import Counter
 from dataclasses import dataclass, field
 
 from firmware_model.fixed.ir import MAX_SHIFT, Node, Op, Program
-from firmware_model.fixed.lowering import (aliases, operand_scalings, pou_key,
-                                           shared_scalings, state_reads_in_place)
+from firmware_model.fixed.lowering import (
+    aliases,
+    operand_scalings,
+    pou_key,
+    shared_scalings,
+    state_reads_in_place,
+)
 from firmware_model.fixed.targets import Target
 
 __all__ = ["BlockCost", "ProgramCost", "program_cost", "ISQRT_WORD_OPS"]

@@ -88,7 +88,9 @@ def _ratio_of(c: float) -> tuple[int, int, int] | None:
     while D % 2 == 0:
         D //= 2
         p -= 1
-    if min(31 - abs(N).bit_length(), 31 - math.log2(D)) < RATIO_MIN_BITS or D == 1 and abs(N) == 1:
+    if D == 1 and abs(N) == 1:
+        return None  # a power of two: the plain product loses nothing
+    if min(31 - abs(N).bit_length(), 31 - math.log2(D)) < RATIO_MIN_BITS:
         return None
     return N, D, p
 

@@ -5,7 +5,8 @@ The ST emitter (``codegen.emitter``) and the cost model (``cost``) both read thi
 the instruction counts of ``tmv-ftc budget`` are those of the emitted text. Nothing here
 changes a value: a shared scaling is the same ``ir.scale`` of the same operand, and a state
 read in place reads the value the copy would have held. The Python, C and numpy back ends
-compute the same integers without it.
+compute the same integers without this module (the Python executor shares a repeated
+scaling its own way, over its one step function).
 
 * **Operand scalings** (``operand_scalings``): the operands a node brings to another Q format
   (``ir.scale``) before its operation: MUL's pre-scalings, DIV's numerator and divisor, the
