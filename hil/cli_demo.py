@@ -88,7 +88,10 @@ def run(args) -> int:
     if b:
         show("budget", f"ftc on S7-1200, {b['period_ms']:g} ms scan, "
                        f"{b['clock_hz'] / 1e6:g} MHz")
-        verdict = "within" if b["within_budget"] else "OVER (not met: open item, issue 4)"
+        real = b.get("real_share_of_period")
+        verdict = "within" if b["within_budget"] else (
+            "OVER (not met in DINT; the REAL profile takes "
+            f"{100 * real:.1f} %; docs/firmware.md)" if real else "OVER (not met)")
         console.print(f"state {b['state_bytes']} B + tables {b['const_bytes']} B = "
                       f"{b['memory_bytes']} B of {b['memory_budget_bytes']} B; "
                       f"{100 * b['share_of_period']:.1f} % of the scan (limit "

@@ -11,8 +11,9 @@
    interpreter (``codegen.interpreter.StProgram``); its test bench must end ``Done`` with
    0 mismatches against the Python executor.
 4. **budget**: the S7-1200 cost of the program (``firmware_model.fixed.cost``), as
-   ``tmv-ftc budget`` prints it. Over the 50 % scan share it is reported as "not met", an
-   open item (issue 4), and is not a failure of the demo.
+   ``tmv-ftc budget`` prints it, with the REAL profile build's share next to it. Over the
+   50 % scan share it is reported as "not met" (in DINT this controller cannot fit 50 % on
+   the CPU 1214C: ``python -m benchmarks.dint_floor``), and is not a failure of the demo.
 5. **HIL**: E3 in lockstep over the python-can ``virtual`` bus (``hil.can.harness``) with
    ``ftc-fixed``, ``pid`` and ``smc``, in worker processes.
 6. **report**: ``report.md``, a self-contained ``report.html`` (figures embedded as base64),
@@ -255,13 +256,18 @@ def verify_iec(text: str, tb_name: str, cycles: int) -> dict:
             "parse_s": round(t1 - t0, 2), "replay_s": round(t2 - t1, 2)}
 
 
-def budget_of(prog) -> dict:
+def budget_of(prog, real_prog=None) -> dict:
+    """``tmv-ftc budget --target s7-1200 --json`` of the program; with ``real_prog`` (the
+    same controller built for the REAL profile) also the share that one takes
+    (``real_share_of_period``), the alternative the CPU offers."""
     from firmware_model.fixed.cost import program_cost
-    from firmware_model.fixed.targets import S7_1200
+    from firmware_model.fixed.targets import S7_1200, S7_1200_REAL
 
     cost = program_cost(prog, S7_1200, None)
     out = cost.to_json()
     out["target_name"] = S7_1200.name
+    if real_prog is not None:
+        out["real_share_of_period"] = round(program_cost(real_prog, S7_1200_REAL).share, 5)
     return out
 
 
@@ -417,12 +423,16 @@ def run_demo(cfg: DemoConfig, show_progress: bool = True,
         c.seconds = time.perf_counter() - t0
         done("verify", c.status)
 
-        # 5. budget (reported; the 50 % target is an open item)
+        # 5. budget (reported: DINT cannot meet 50 % with this controller, docs/firmware.md)
         c = checks["S7-1200 budget"]
         t0 = time.perf_counter()
         if gen is not None:
             try:
-                b = budget_of(gen["program"])
+                from firmware_model.fixed.targets import S7_1200_REAL
+                from firmware_model.programs.registry import program_gains
+
+                real_prog = _ftc_factory(gainset)(params, program_gains("ftc"), S7_1200_REAL)
+                b = budget_of(gen["program"], real_prog)
                 res.budget = b
                 pct = 100 * b["share_of_period"]
                 if b["within_budget"]:
@@ -431,9 +441,11 @@ def run_demo(cfg: DemoConfig, show_progress: bool = True,
                         f"{100 * b['max_share']:.0f} %), {b['memory_bytes']} B"
                 else:
                     c.status = NOT_MET
-                    c.detail = (f"{pct:.1f} % of the {b['period_ms']:g} ms scan, limit "
-                                f"{100 * b['max_share']:.0f} %: known open item (issue 4), "
-                                "not a demo failure")
+                    real = b.get("real_share_of_period")
+                    c.detail = (f"DINT {pct:.1f} % of the {b['period_ms']:g} ms scan, limit "
+                                f"{100 * b['max_share']:.0f} %"
+                                + (f"; the REAL profile {100 * real:.1f} %" if real else "")
+                                + ": reported, not a demo failure (docs/firmware.md)")
             except Exception as exc:  # noqa: BLE001
                 c.status, c.detail = FAIL, f"{type(exc).__name__}: {exc}"
         c.seconds = time.perf_counter() - t0
@@ -671,11 +683,17 @@ def write_report(res: DemoResult, out: Path, params, figures: bool = True) -> di
                f"FAILED: {', '.join(res.failed)}")
     budget_note = ""
     if res.budget and not res.budget["within_budget"]:
-        budget_note = (f"**S7-1200 budget: not met.** The program takes "
+        real = res.budget.get("real_share_of_period")
+        budget_note = (f"**S7-1200 budget: not met in DINT.** The fixed-point program takes "
                        f"{100 * res.budget['share_of_period']:.1f} % of the "
                        f"{res.budget['period_ms']:g} ms scan against the "
-                       f"{100 * res.budget['max_share']:.0f} % limit. This is a known open item "
-                       "(issue 4), reported here and not counted as a failure of the demo.")
+                       f"{100 * res.budget['max_share']:.0f} % limit"
+                       + (f"; its REAL profile build (`tmv-ftc codegen --target "
+                          f"s7-1200-real`) takes {100 * real:.1f} %" if real else "")
+                       + ". On the CPU 1214C this controller cannot fit 50 % in DINT: "
+                         "`python -m benchmarks.dint_floor` puts the floor at 52 % "
+                         "(docs/firmware.md). Reported here, not counted as a failure of the "
+                         "demo.")
     captions = {
         "tracking": "(a) trajectories against the reference, (b) position error (log scale, "
                     "0.1 m dotted), (c) heading error, over the CAN bus",
