@@ -131,8 +131,7 @@ class _Counter:
 
     def scalings(self, n: Node) -> int:
         words = 0
-        for a, q, sharable in operand_scalings(n, self.lint):
-            d = q - (a.type.frac if a is not n else n.type.frac + n.attrs["post"])
+        for a, q, d, sharable in operand_scalings(n, self.lint):
             key = (pou_key(n), a.id, q)
             if sharable and key in self.shared:
                 if key in self.seen:

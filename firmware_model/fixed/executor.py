@@ -181,24 +181,20 @@ class _Emitter:
                 y = self.scaled(a[1], a[1].type.frac - k)
                 if a[1].op is Op.CONST and int(y.strip("()")) > 0:
                     # a positive constant divisor: the numerator's sign decides the rounding
-                    sign = known_sign(a[0].type)
-                    tx = f"t{self.tmp}"
-                    self.tmp += 1
-                    if sign > 0:
+                    if known_sign(a[0].type) > 0:
                         self.emit(f"{v} = {x} // {y}")
                     else:
+                        tx = f"t{self.tmp}"
+                        self.tmp += 1
                         self.emit(f"{tx} = {x}")
                         self.emit(f"{v} = {tx} // {y} if {tx} >= 0 else -(-{tx} // {y})")
-                    if n.site is not None:
-                        self.site(n)
-                    if self.trace:
-                        self.emit(f"V[{n.id}] = {v}")
-                    return
-                tx, ty = f"t{self.tmp}", f"t{self.tmp + 1}"
-                self.tmp += 2
-                self.emit(f"{tx} = {x}")
-                self.emit(f"{ty} = {y}")
-                self.emit(f"{v} = {tx} // {ty} if ({tx} ^ {ty}) >= 0 else -(-{tx} // {ty})")
+                else:
+                    tx, ty = f"t{self.tmp}", f"t{self.tmp + 1}"
+                    self.tmp += 2
+                    self.emit(f"{tx} = {x}")
+                    self.emit(f"{ty} = {y}")
+                    self.emit(f"{v} = {tx} // {ty} if ({tx} ^ {ty}) >= 0 else "
+                              f"-(-{tx} // {ty})")
             else:
                 self.emit(f"{v} = {self.r32(f'{self.ref(a[0])} / {self.ref(a[1])}')}")
         elif op is Op.SQRT:

@@ -35,9 +35,10 @@ from firmware_model.fixed.ir import DINT_MAX, Node, Op, Program
 __all__ = ["Scaling", "operand_scalings", "shared_scalings", "state_reads_in_place",
            "aliases", "pou_key"]
 
-#: (operand, target frac, sharable). Not sharable: a scaling applied to something other than
-#: the operand's own DINT value (a LINT numerator, a CAST's pre-limited local).
-Scaling = tuple[Node, int, bool]
+#: (operand, target frac, shift d, sharable): ``scale(value, d)`` brings the value to the
+#: target frac. Not sharable: a scaling applied to something other than the operand's own
+#: DINT value (a LINT numerator, a LINT product, a CAST's pre-limited local).
+Scaling = tuple[Node, int, int, bool]
 
 
 def pou_key(n: Node) -> str | None:
@@ -61,7 +62,7 @@ def operand_scalings(n: Node, lint: bool = False) -> list[Scaling]:
     def want(a: Node, q: int, sharable: bool = True) -> None:
         if a.op is Op.CONST or a.is_bool or q == a.type.frac:
             return
-        out.append((a, q, sharable))
+        out.append((a, q, q - a.type.frac, sharable))
 
     if op is Op.MUL:
         a, b = n.args
@@ -69,11 +70,11 @@ def operand_scalings(n: Node, lint: bool = False) -> list[Scaling]:
         want(a, a.type.frac - sa)
         want(b, b.type.frac - sb)
         if n.attrs["post"]:
-            out.append((n, n.type.frac, False))
+            out.append((n, n.type.frac, -n.attrs["post"], False))
     elif op is Op.DIV:
         a, b = n.args
         if _lint_numerator(n, lint):
-            out.append((a, a.type.frac + n.attrs["num"], False))
+            out.append((a, a.type.frac + n.attrs["num"], n.attrs["num"], False))
         else:
             want(a, a.type.frac + n.attrs["num"])
         want(b, b.type.frac - n.attrs["den"])
@@ -88,7 +89,7 @@ def operand_scalings(n: Node, lint: bool = False) -> list[Scaling]:
         a = n.args[0]
         if "pre_limit" in n.attrs:
             if n.type.frac != a.type.frac:
-                out.append((a, n.type.frac, False))
+                out.append((a, n.type.frac, n.type.frac - a.type.frac, False))
         else:
             want(a, n.type.frac)
     elif op in (Op.ADD, Op.SUB, Op.MIN, Op.MAX, Op.NEG, Op.ABS, Op.LIMIT):
@@ -107,7 +108,7 @@ def shared_scalings(prog: Program, lint: bool = False) -> set[tuple[str | None, 
     POU asks for."""
     uses: Counter = Counter()
     for n in prog.nodes:
-        for a, q, sharable in operand_scalings(n, lint):
+        for a, q, _d, sharable in operand_scalings(n, lint):
             if sharable:
                 uses[(pou_key(n), a.id, q)] += 1
     return {k for k, v in uses.items() if v > 1}
