@@ -540,11 +540,18 @@ class IrEmitter(OpVisitor):
             sec_var.vars.append(Var(self.state_names[id(st)], self.vtype(st.type),
                                     self.init_value(st.type, st.init),
                                     self._state_comment(st)))
+        holds = {h.node.id: h for h in b.holds}
         for n in b.nodes:
             if n.op is Op.CONST:
                 continue
             if n.id not in self.no_var:
                 v = Var(self.names[n.id], self.vtype(n), comment=self._node_comment(n))
+                if n.id in holds:
+                    # a rated block's VAR_OUTPUT keeps its value between the scans it runs
+                    # on; before the first, the hold's initial value (ir module docstring)
+                    v.init = self.init_value(n.type, holds[n.id].init)
+                    v.comment = (v.comment + "; " if v.comment else "") + \
+                        "held between the block's slots"
                 (sec_out if n.id in outs else sec_temp).vars.append(v)
             self.node(n)
         sec_temp.vars += ctx.temps
@@ -704,12 +711,22 @@ class IrEmitter(OpVisitor):
         eq = b.equations if b.equations.lstrip().startswith("MODEL.md") else \
             f"MODEL.md {b.equations}"
         self.emit(self.sx.comment(f"block {b.name}" + (f": {eq}" if b.equations else "")))
+        if b.rated:
+            ms = getattr(self.p.target, "default_period_ms", 10.0)
+            self.emit(self.sx.comment(
+                f"slot {b.phase} of {b.period}: runs every {b.period * ms:g} ms, at "
+                f"{b.phase * ms:g} ms into the frame; its outputs hold in between"))
+            self.emit(f"IF {self.ref(b.run)} THEN")
+            self.ctx.level += 1
         if not args:
             self.emit(f"{inst}();")
         else:
             self.emit(f"{inst}(")
             for k, a in enumerate(args):
                 self.emit(f"{self.sx.indent}{a}{',' if k < len(args) - 1 else ');'}")
+        if b.rated:
+            self.ctx.level -= 1
+            self.emit("END_IF;")
         for nid in self.outs[b.name]:
             self.ctx.expr[nid] = f"{inst}.{self.names[nid]}"
 

@@ -51,6 +51,30 @@ Program structure: a :class:`Program` holds ordered :class:`Block` s (one FUNCTI
 in the generated ST), program-level :class:`State` s (delays across blocks), constant
 :class:`Table` s, inputs and outputs. Nodes are created in dataflow order; a block's nodes are
 contiguous; a block's states are read and written inside it only.
+
+Rates (multi-rate programs; docs/firmware.md, "The multi-rate program")
+=======================================================================
+The program runs once per base period (the scan, 10 ms). A block may declare a ``period`` P
+(an integer number of scans, P >= 1) and a ``phase`` k (0 <= k < P): it *runs* on the scans
+where ``slot_P = k``, ``slot_P`` being a program-level state that counts the scans since reset
+modulo P (0 on the first scan; one such counter per distinct P, its next value
+``SEL(slot_P >= P - 1, slot_P + 1, 0)``, ordinary IR nodes). The block's ``run`` is the BOOL
+node ``slot_P = k`` (top level, before the block). On a scan where the block does not run:
+
+* none of its nodes is evaluated, so its saturation sites cannot latch;
+* its own states keep their values (their commit is part of the block);
+* every value of the block read outside it (by another block, the top level, the next value
+  of a state of another owner, an output) is its *hold*: the value it had when the block
+  last ran, or, before the block first runs, ``init`` = the value of the node's declared
+  range nearest to zero (0 when the range contains 0; FALSE for a BOOL). On a scan where the
+  block runs, readers see the value just computed. ``Program.holds`` lists them
+  (:class:`Hold`); in the generated ST a hold is the FUNCTION_BLOCK's VAR_OUTPUT, which keeps
+  its value between calls, with ``init`` as its initial value; in the executor, C and numpy
+  back ends it is an element of the state storage after the states (``Hold.index``).
+
+This is realisation (a) of issue 20: phase slots in one cyclic task, with no preemption, so
+every back end runs the same straight-line schedule with the rated blocks inside an IF; a
+period-1 block (the default) is unconditional and a single-rate program is unchanged.
 """
 
 from __future__ import annotations
@@ -61,6 +85,7 @@ from dataclasses import dataclass, field
 
 __all__ = [
     "DINT_MAX", "MAX_SHIFT", "QType", "BOOL", "Op", "Node", "State", "Table", "Block", "Program",
+    "Hold", "hold_init",
     "trunc_div", "scale", "known_sign", "frac_for", "isqrt_plc", "ISQRT_NEWTON_STEPS",
     "ISQRT_LEAVES",
     "FixedPointError", "RangeError", "TableFormatError",
@@ -440,9 +465,32 @@ class Table:
                 f"err={self.error:.3g}]")
 
 
+def hold_init(t) -> int:
+    """The raw value a hold has before its block first runs: the value of the declared range
+    nearest to zero (0 for a BOOL) (module docstring, "Rates")."""
+    if t.is_bool:
+        return 0
+    return max(t.lo, min(t.hi, 0))
+
+
+@dataclass(eq=False)
+class Hold:
+    """A value of a rated block read outside it: kept between the block's runs (module
+    docstring, "Rates"). ``index`` is its element of the state storage (after the states)."""
+
+    node: Node
+    index: int
+    init: int
+
+    def text(self) -> str:
+        return f"hold %{self.node.id} init={self.init} at {self.index}"
+
+
 @dataclass(eq=False)
 class Block:
-    """A controller block: one FUNCTION_BLOCK in the generated code."""
+    """A controller block: one FUNCTION_BLOCK in the generated code. ``period`` (scans) and
+    ``phase`` are its rate (module docstring, "Rates"); ``run`` is the BOOL node that is TRUE
+    on the scans where it runs (None for a period-1 block, which runs on every scan)."""
 
     name: str
     doc: str = ""
@@ -451,9 +499,26 @@ class Block:
     equations: str = ""
     nodes: list[Node] = field(default_factory=list)
     states: list[State] = field(default_factory=list)
+    period: int = 1
+    phase: int = 0
+    run: Node | None = None
+    holds: list[Hold] = field(default_factory=list)
+
+    @property
+    def rated(self) -> bool:
+        """Whether the block runs on some scans only (period > 1)."""
+        return self.period > 1
+
+    def runs_on(self, tick: int) -> bool:
+        """Whether the block runs on scan number ``tick`` (0 = the first after reset)."""
+        return tick % self.period == self.phase
 
     def text(self) -> str:
         lines = [f"block {self.name}:"]
+        if self.rated:
+            lines[0] = (f"block {self.name} period={self.period} phase={self.phase} "
+                        f"run=%{self.run.id}:")
+            lines += ["  " + h.text() for h in self.holds]
         lines += ["  " + s.text() for s in self.states]
         lines += ["  " + n.text() for n in self.nodes]
         return "\n".join(lines)
@@ -476,6 +541,18 @@ class Program:
     gains_hash: str = ""
     #: Names of the scalings of the process image, documented (name -> text).
     scaling: dict = field(default_factory=dict)
+    #: The values of rated blocks read outside them (module docstring, "Rates").
+    holds: list[Hold] = field(default_factory=list)
+
+    @property
+    def storage_size(self) -> int:
+        """Elements of the state storage ``S`` of the back ends: the states, then the holds."""
+        return len(self.states) + len(self.holds)
+
+    @property
+    def hyperperiod(self) -> int:
+        """The least common multiple of the blocks' periods (scans): the schedule repeats."""
+        return math.lcm(*(b.period for b in self.blocks)) if self.blocks else 1
 
     def text(self) -> str:
         """Canonical text of the whole program."""

@@ -180,20 +180,65 @@ class Backend(OpVisitor):
         self.shared = {(i, q) for _, i, q in shared_scalings(prog, pou=None)} \
             if self.share_scalings else set()
         self.done: dict[tuple[int, int], str] = {}
+        #: statement nesting inside the slot of a rated block
+        self.level = 0
+        #: nodes whose variable is declared before their slot (holds), set with ``store``
+        self.preloaded: set[int] = set()
 
     # -- the template ----------------------------------------------------------------------
     def source(self) -> str:
         """The schedule: every node in order (statement, then saturation site), the state
-        commits, the outputs, the epilogue, inside the back end's ``frame``."""
+        commits, the outputs, the epilogue, inside the back end's ``frame``. A rated block
+        (``ir`` module docstring, "Rates") is written inside ``open_slot``/``close_slot``:
+        its holds are read from storage before it, and stored with its states' commits at
+        its end."""
         p = self.p
+        cur = None
         for n in p.nodes:
+            if n.block is not cur:
+                if cur is not None and cur.rated:
+                    self.end_slot(cur)
+                if n.block is not None and n.block.rated:
+                    self.begin_slot(n.block)
+                cur = n.block
             self.node(n)
+        if cur is not None and cur.rated:
+            self.end_slot(cur)
         for st in p.states:
+            if st.block is not None and st.block.rated:
+                continue  # committed at the end of its slot
             self.store(f"S[{st.index}]", self.commit_value(self.ref(st.next)))
         for k, (_, n, _) in enumerate(p.outputs):
             self.store(f"O[{k}]", self.commit_value(self.ref(n)))
         self.epilogue()
         return self.frame(self.lines)
+
+    def begin_slot(self, b) -> None:
+        """Before a rated block: its holds from storage, then the IF on its ``run``."""
+        for h in b.holds:
+            self.assign(self.names[h.node.id], f"S[{h.index}]")
+            self.preloaded.add(h.node.id)
+        self._outer_done = dict(self.done)
+        self.open_slot(self.ref(b.run), b)
+        self.level += 1
+
+    def end_slot(self, b) -> None:
+        """The end of a rated block's slot: its states' commits and its holds stored."""
+        for st in b.states:
+            self.store(f"S[{st.index}]", self.commit_value(self.ref(st.next)))
+        for h in b.holds:
+            self.store(f"S[{h.index}]", self.commit_value(self.names[h.node.id]))
+        self.level -= 1
+        self.close_slot(b)
+        # a scaling first computed inside the slot does not exist outside it
+        self.done = self._outer_done
+
+    def open_slot(self, cond: str, b) -> None:
+        """The head of the conditional statement of a rated block (Python's ``if``)."""
+        self.emit(f"if {cond}:  # block {b.name}: every {b.period} scans, slot {b.phase}")
+
+    def close_slot(self, b) -> None:
+        """The end of that statement (nothing in Python)."""
 
     def node(self, n: Node) -> None:
         self.visit(n)
@@ -218,7 +263,7 @@ class Backend(OpVisitor):
         return {n.id: f"v{n.id}" for n in prog.nodes}
 
     def emit(self, s: str) -> None:
-        self.lines.append("    " + s)
+        self.lines.append("    " * (1 + self.level) + s)
 
     @abc.abstractmethod
     def frame(self, lines: list[str]) -> str:
@@ -316,7 +361,10 @@ class Backend(OpVisitor):
         return self.FMT[n.op].format(*self.operands(n), **fields)
 
     def set(self, n: Node, expr: str) -> None:
-        self.assign(self.names[n.id], expr)
+        if n.id in self.preloaded:
+            self.store(self.names[n.id], expr)
+        else:
+            self.assign(self.names[n.id], expr)
 
     # -- the ops (integer semantics of ir) ---------------------------------------------------
     def on_const(self, n: Node) -> None:

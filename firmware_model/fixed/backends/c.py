@@ -102,6 +102,13 @@ class CBackend(Backend):
     def store(self, target: str, expr: str) -> None:
         self.emit(f"{target} = {expr};")
 
+    def open_slot(self, cond: str, b) -> None:
+        self.emit(f"if ({cond}) {{  /* block {b.name}: every {b.period} scans, slot "
+                  f"{b.phase} */")
+
+    def close_slot(self, b) -> None:
+        self.emit("}")
+
     def saturate(self, v: str, lo: str, hi: str, site: int | None) -> None:
         flag = f" F[{site}] = 1;" if site is not None else ""
         self.emit(f"if ({v} > {hi}) {{ {v} = {hi};{flag} }}")
@@ -165,7 +172,7 @@ class CProgram(ProgramInspection):
         lib = ctypes.CDLL(str(self.library))
         arr = ctypes.c_int64
         self.I = (arr * max(1, len(prog.inputs)))()
-        self.S = (arr * max(1, len(prog.states)))()
+        self.S = (arr * max(1, prog.storage_size))()
         self.F = (arr * max(1, len(prog.sites)))()
         self.O = (arr * max(1, len(prog.outputs)))()
         self._n_in = len(prog.inputs)
@@ -180,6 +187,8 @@ class CProgram(ProgramInspection):
     def reset(self) -> None:
         for st in self.prog.states:
             self.S[st.index] = int(st.init)
+        for h in self.prog.holds:
+            self.S[h.index] = int(h.init)
         for k in range(len(self.F)):
             self.F[k] = 0
 

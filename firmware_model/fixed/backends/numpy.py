@@ -73,6 +73,12 @@ class NumpyBackend(PythonText):
         tq = self.temp(f"_abs({tx}) // _abs({ty})")
         return f"_where(({tx} ^ {ty}) >= 0, {tq}, -{tq})"
 
+    def open_slot(self, cond: str, b) -> None:
+        """A rated block runs on one slot for the whole batch: its instances step in
+        lockstep from one reset (``_slot`` refuses a batch whose instances disagree)."""
+        self.emit(f"if _slot({cond}):  # block {b.name}: every {b.period} scans, slot "
+                  f"{b.phase}")
+
     def saturate(self, v: str, lo: str, hi: str, site: int | None) -> None:
         if site is not None:
             self.emit(f"F[{site}] |= ({v} > {hi}) | ({v} < {lo})")
@@ -82,6 +88,17 @@ class NumpyBackend(PythonText):
 def numpy_source(prog: Program) -> str:
     """The Python source of the batched step function (what ``BatchedProgram`` execs)."""
     return NumpyBackend(prog).source()
+
+
+def _slot(run) -> bool:
+    """Whether a rated block runs on this scan, for every instance of a batch (they share
+    the slot counters: one reset, then lockstep)."""
+    if run.all():
+        return True
+    if not run.any():
+        return False
+    raise ValueError("the instances of a batch are in different slots of a multi-rate "
+                     "program; reset them together")
 
 
 def isqrt(x):
@@ -106,7 +123,7 @@ class BatchedProgram:
         self.size = int(size)
         self.source = numpy_source(prog)
         B = self.size
-        self.S: list = [None] * len(prog.states)
+        self.S: list = [None] * prog.storage_size
         self.F = np.zeros((len(prog.sites), B), dtype=bool)
         self.O: list = [None] * len(prog.outputs)
         env = {
@@ -114,7 +131,7 @@ class BatchedProgram:
             "_TRUE": np.True_, "_FALSE": np.False_, "_abs": np.abs,
             "_where": np.where, "_min": np.minimum, "_max": np.maximum, "_and": np.logical_and,
             "_or": np.logical_or, "_not": np.logical_not, "_asarr": np.asarray,
-            "_isqrt": isqrt, "_bc": lambda x, _B=B: np.broadcast_to(x, (_B,)).copy()
+            "_isqrt": isqrt, "_slot": _slot, "_bc": lambda x, _B=B: np.broadcast_to(x, (_B,)).copy()
             if np.ndim(x) == 0 or np.shape(x)[0] != _B else x,
         }
         for tab in prog.tables:
@@ -130,6 +147,11 @@ class BatchedProgram:
                 self.S[st.index] = np.full(B, bool(st.init))
             else:
                 self.S[st.index] = np.full(B, st.init, dtype=np.int64)
+        for h in self.prog.holds:   # ir module docstring, "Rates"
+            if h.node.is_bool:
+                self.S[h.index] = np.full(B, bool(h.init))
+            else:
+                self.S[h.index] = np.full(B, h.init, dtype=np.int64)
         self.F[:] = False
 
     def step(self, inputs):

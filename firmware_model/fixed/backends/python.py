@@ -257,7 +257,7 @@ class CompiledProgram(ProgramInspection):
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(src)
             filename = str(path)
-        self.S = [0] * len(prog.states)
+        self.S = [0] * prog.storage_size
         self.F = [0] * len(prog.sites)
         self.O = [0] * len(prog.outputs)
         self.V = [0] * len(prog.nodes)
@@ -285,6 +285,14 @@ class CompiledProgram(ProgramInspection):
                 self.S[st.index] = st.init if not st.type.is_bool else bool(st.init)
             else:
                 self.S[st.index] = st.init * 2.0**-st.type.frac
+        for h in self.prog.holds:   # ir module docstring, "Rates"
+            t = h.node.type
+            if t.is_bool:
+                self.S[h.index] = bool(h.init)
+            elif self.mode == "fixed":
+                self.S[h.index] = h.init
+            else:
+                self.S[h.index] = h.init * 2.0**-t.frac
         for k in range(len(self.F)):
             self.F[k] = 0
 

@@ -22,6 +22,7 @@ from firmware_model.fixed.ir import (
     MIN_FRAC,
     Block,
     FixedPointError,
+    Hold,
     Node,
     Op,
     Program,
@@ -31,6 +32,7 @@ from firmware_model.fixed.ir import (
     Table,
     TableFormatError,
     frac_for,
+    hold_init,
     scale,
     trunc_div,
 )
@@ -127,6 +129,8 @@ class ProgramBuilder:
         #: would drop ``SPLIT_MIN_SHIFT`` or more of its bits.
         self.split_const_products = False
         self._splitting = False
+        #: period -> the slot counter of that period (``slot``)
+        self._slots: dict[int, StateSig] = {}
 
     # -- structure ---------------------------------------------------------------------
     @contextlib.contextmanager
@@ -151,14 +155,68 @@ class ProgramBuilder:
         finally:
             self.split_const_products = prev
 
+    def slot(self, period: int) -> StateSig:
+        """The slot counter of ``period`` scans (``ir`` module docstring, "Rates"): a
+        program-level state counting the scans since reset modulo ``period``, created once
+        per period, outside every ``enabled`` section (it counts every scan)."""
+        if period in self._slots:
+            return self._slots[period]
+        if self._block is not None:
+            raise FixedPointError("slot counters are declared outside blocks")
+        ms = getattr(self.target, "default_period_ms", 10.0) * period
+        label = f"{ms:g}ms".replace(".", "_")
+        prev = self._enable
+        self._enable = None
+        try:
+            c = self.state(f"slot_{label}", 0.0, float(period - 1), frac=0,
+                           program_level=True,
+                           doc=f"scan counter modulo {period} (a {ms:g} ms frame of "
+                               f"{period} slots)")
+            name = c.state.name
+            wrap = self._cmp("ge", c, self.const(float(period - 1), frac=0))
+            inc = c + self.const(1.0, frac=0)
+            sel = self._pick(Op.SEL, [inc, self.const(0.0, frac=0)], cond=wrap)
+            # the counter never exceeds period - 1, which the intervals cannot see: a LIMIT,
+            # not a saturation site
+            nxt = limit(0.0, sel, float(period - 1))
+            for sig, what in ((wrap, "wraps"), (inc, "plus_1"), (sel, "sel"), (nxt, "next")):
+                sig.node.name = f"{name}_{what}"
+            c.next(nxt)
+        finally:
+            self._enable = prev
+        self._slots[period] = c
+        return c
+
+    def ran(self, blk: Block) -> Sig:
+        """TRUE on the scans where the rated block ``blk`` runs (its ``run`` node)."""
+        if blk.run is None:
+            raise FixedPointError(f"block {blk.name!r} runs on every scan (period 1)")
+        return self._sig(blk.run)
+
     @contextlib.contextmanager
-    def block(self, name: str, doc: str = "", source: str = "", equations: str = ""):
-        """Nodes created inside belong to the block ``name`` (one FUNCTION_BLOCK)."""
+    def block(self, name: str, doc: str = "", source: str = "", equations: str = "",
+              period: int = 1, phase: int = 0):
+        """Nodes created inside belong to the block ``name`` (one FUNCTION_BLOCK). A
+        ``period`` > 1 (scans) and a ``phase`` in [0, period) make it a rated block, run on
+        the scans where the slot counter of ``period`` equals ``phase`` (``ir`` module
+        docstring, "Rates")."""
         if self._block is not None:
             raise FixedPointError(f"block {name!r} opened inside block {self._block.name!r}")
         if name in self._closed_blocks:
             raise FixedPointError(f"block {name!r} is already closed; a block is written once")
-        blk = Block(name=name, doc=doc, source=source, equations=equations)
+        if not (isinstance(period, int) and period >= 1):
+            raise FixedPointError(f"block {name!r}: period must be an integer >= 1 (scans), "
+                                  f"got {period!r}")
+        if not (isinstance(phase, int) and 0 <= phase < period):
+            raise FixedPointError(f"block {name!r}: phase must be an integer in "
+                                  f"[0, {period - 1}], got {phase!r}")
+        blk = Block(name=name, doc=doc, source=source, equations=equations, period=period,
+                    phase=phase)
+        if period > 1:
+            c = self.slot(period)
+            run = self._cmp("eq", c, self.const(float(phase), frac=0))
+            run.node.name = f"{c.state.name}_is_{phase}"
+            blk.run = run.node
         self.prog.blocks.append(blk)
         self._block = blk
         try:
@@ -686,6 +744,7 @@ class ProgramBuilder:
         live: set[int] = set()
         stack = [n for _, n, _ in prog.outputs] + [st.next for st in prog.states]
         stack += [st.read for st in prog.states] + list(prog.inputs)
+        stack += [b.run for b in prog.blocks if b.run is not None]
         while stack:
             n = stack.pop()
             if n.id in live:
@@ -703,7 +762,33 @@ class ProgramBuilder:
             n.site = k
         used = {id(n.attrs["table"]) for n in keep if n.op is Op.LOOKUP}
         prog.tables = [t for t in prog.tables if id(t) in used]
+        self._holds(prog)
         return prog
+
+    @staticmethod
+    def _holds(prog: Program) -> None:
+        """The values of each rated block that are read outside it (``ir.Hold``)."""
+        readers: dict[int, Node] = {}
+        for n in prog.nodes:
+            for a in n.args:
+                if a.block is not None and a.block.rated and a.block is not n.block:
+                    readers[a.id] = a
+        for st in prog.states:
+            a = st.next
+            if a.block is not None and a.block.rated and a.block is not st.block:
+                readers[a.id] = a
+        for _, a, _ in prog.outputs:
+            if a.block is not None and a.block.rated:
+                readers[a.id] = a
+        prog.holds = []
+        for b in prog.blocks:
+            b.holds = []
+        base = len(prog.states)
+        for nid in sorted(readers):
+            a = readers[nid]
+            h = Hold(node=a, index=base + len(prog.holds), init=hold_init(a.type))
+            prog.holds.append(h)
+            a.block.holds.append(h)
 
 
 # -- functions ------------------------------------------------------------------------------
