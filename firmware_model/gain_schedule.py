@@ -25,7 +25,7 @@ import numpy as np
 from firmware_model.gains import TABLE_NAMES as TABLES
 
 __all__ = ["scheduled_entries", "entry_peak", "schedule_slices", "SlicedGainSchedule",
-           "TABLES"]
+           "RatedGainSchedule", "TABLES"]
 
 
 def scheduled_entries(gainset) -> list[tuple[str, int, int]]:
@@ -89,3 +89,26 @@ class SlicedGainSchedule:
                     self.current[name][r, c] = fresh[name][r, c]
         self.k += 1
         return self.current
+
+
+class RatedGainSchedule:
+    """A gain schedule that runs in one slot of a multi-rate frame (docs/firmware.md, "The
+    multi-rate program"; ``ir`` module docstring, "Rates"): the caller sets ``tick`` (scans
+    since reset) before each call; ``inner`` (a ``SlicedGainSchedule``) advances only on the
+    scans with ``tick mod period == phase``, and every other call returns the held gains.
+    The PLC program's ``GainSchedule`` block is the same rated block."""
+
+    def __init__(self, inner: SlicedGainSchedule, period: int, phase: int):
+        self.inner = inner
+        self.period = int(period)
+        self.phase = int(phase)
+        self.tick = 0
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.tick = 0
+
+    def __call__(self, v_x: float, omega: float) -> dict[str, np.ndarray]:
+        if self.tick % self.period == self.phase:
+            return self.inner(v_x, omega)
+        return self.inner.current

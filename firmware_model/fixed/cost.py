@@ -19,6 +19,16 @@ codegen emits exactly one statement per node, ``codegen``), by class (``targets`
 * on the REAL profile arithmetic (add, sub, mul, div, sqrt) is one floating-point
   instruction, scalings vanish, and moves/compares/selects stay word instructions.
 
+Multi-rate programs (``ir`` module docstring, "Rates"; realisation (a), phase slots in one
+task): a rated block's instructions execute only on the scans of its slot, and the IF around
+its call costs the top level one conditional jump per scan. The schedule repeats after the
+hyperperiod H (the least common multiple of the periods); the time of scan t (0 <= t < H) is
+the top level, every period-1 block and the rated blocks whose slot is t. The budget is the
+**worst scan** (``ProgramCost.worst_tick``): ``total_us`` and ``share_of_period`` are that
+scan's time and its share of the scan period, the figure compared with the target's
+``max_share``; ``all_blocks_us`` is every block once (what the single-rate program takes).
+For a single-rate program H = 1 and the two are the same.
+
 Memory: every state, input, output and the value passed between blocks is a 4-byte DINT
 (1 byte for a BOOL) of an instance DB; every table entry 4 bytes of the gain DB; the overflow
 flags one BOOL each. Temporaries live in the local stack and are not counted.
@@ -55,6 +65,12 @@ class BlockCost:
     instructions: Counter = field(default_factory=Counter)  # by class: bit/word/real
     state_bytes: int = 0
     io_bytes: int = 0
+    #: the block's rate (scans): it runs on the scans t with t mod period = phase
+    period: int = 1
+    phase: int = 0
+
+    def runs_on(self, tick: int) -> bool:
+        return tick % self.period == self.phase
 
     def time_us(self, target: Target) -> float:
         return sum(n * target.us_per_instruction[c] for c, n in self.instructions.items())
@@ -68,8 +84,26 @@ class ProgramCost:
     const_bytes: int
     flag_bytes: int
 
+    #: the schedule's hyperperiod (scans)
+    hyperperiod: int = 1
+
+    def tick_us(self, tick: int) -> float:
+        """The time of scan ``tick`` of the hyperperiod: the blocks that run on it."""
+        return sum(b.time_us(self.target) for b in self.blocks if b.runs_on(tick))
+
+    @property
+    def worst_tick(self) -> int:
+        """The scan of the hyperperiod that takes longest (the first of equals)."""
+        return max(range(self.hyperperiod), key=lambda t: (self.tick_us(t), -t))
+
     @property
     def total_us(self) -> float:
+        """The worst scan's time (module docstring): what the scan period must hold."""
+        return self.tick_us(self.worst_tick)
+
+    @property
+    def all_blocks_us(self) -> float:
+        """Every block once: the single-rate program's time."""
         return sum(b.time_us(self.target) for b in self.blocks)
 
     @property
@@ -91,13 +125,30 @@ class ProgramCost:
 
     def to_json(self) -> dict:
         t = self.target
+        scan = self.period_ms * 1000.0
+        slots = []
+        for k in range(self.hyperperiod):
+            us = self.tick_us(k)
+            slots.append({"tick": k, "offset_ms": round(k * self.period_ms, 6),
+                          "rated_blocks": [b.name for b in self.blocks
+                                           if b.period > 1 and b.runs_on(k)],
+                          "time_us": round(us, 3), "share_of_period": round(us / scan, 5)})
+        w = self.worst_tick
         return {
             "target": t.name,
             "period_ms": self.period_ms,
             "clock_hz": t.clock_hz,
             "total_us": round(self.total_us, 3),
             "share_of_period": round(self.share, 5),
+            "share_definition": "the worst scan of the multi-rate schedule: its time over "
+                                "the scan period (docs/firmware.md, the budget definition)",
             "max_share": t.max_share,
+            "meets_target": self.share <= t.max_share,
+            "all_blocks_us": round(self.all_blocks_us, 3),
+            "hyperperiod_scans": self.hyperperiod,
+            "worst_tick": {"tick": w, "time_us": round(self.tick_us(w), 3),
+                           "share_of_period": round(self.tick_us(w) / scan, 5)},
+            "slots": slots,
             "state_bytes": self.state_bytes,
             "const_bytes": self.const_bytes,
             "memory_bytes": self.memory_bytes,
@@ -108,7 +159,9 @@ class ProgramCost:
             "blocks": [{"name": b.name, "ops": dict(sorted(b.ops.items())),
                         "instructions": dict(sorted(b.instructions.items())),
                         "time_us": round(b.time_us(t), 3),
-                        "share_of_period": round(b.time_us(t) / (self.period_ms * 1000), 5),
+                        "share_of_period": round(b.time_us(t) / scan, 5),
+                        "period_scans": b.period, "period_ms": b.period * self.period_ms,
+                        "phase": b.phase,
                         "state_bytes": b.state_bytes + b.io_bytes} for b in self.blocks],
         }
 
@@ -174,7 +227,7 @@ class _Counter:
 def program_cost(prog: Program, target: Target, period_ms: float | None = None) -> ProgramCost:
     """Counts per block (the top-level glue, if any, as block ``"(top)"``)."""
     period = target.default_period_ms if period_ms is None else float(period_ms)
-    costs = {b.name: BlockCost(b.name) for b in prog.blocks}
+    costs = {b.name: BlockCost(b.name, period=b.period, phase=b.phase) for b in prog.blocks}
     top = BlockCost("(top)")
     counter = _Counter(prog, target)
     for n in prog.nodes:
@@ -195,11 +248,17 @@ def program_cost(prog: Program, target: Target, period_ms: float | None = None) 
         for n in nodes:
             c.instructions["word"] += 1
             c.io_bytes += 1 if n.is_bool else 4
+    for b in prog.blocks:
+        if b.rated:
+            top.instructions["word"] += 1  # the IF around its call: a conditional jump
+    for h in prog.holds:
+        # a hold is a VAR_OUTPUT of the rated block's instance DB that must keep its value
+        costs[h.node.block.name].io_bytes += 1 if h.node.is_bool else 4
     const_bytes = sum(4 * len(t.values) for t in prog.tables)
     blocks = ([top] if top.ops or top.instructions else []) + [costs[b.name]
                                                                 for b in prog.blocks]
     return ProgramCost(target=target, period_ms=period, blocks=blocks, const_bytes=const_bytes,
-                       flag_bytes=len(prog.sites))
+                       flag_bytes=len(prog.sites), hyperperiod=prog.hyperperiod)
 
 
 def _passed_values(prog: Program) -> dict[str, list[Node]]:

@@ -63,10 +63,13 @@ node ``slot_P = k`` (top level, before the block). On a scan where the block doe
 
 * none of its nodes is evaluated, so its saturation sites cannot latch;
 * its own states keep their values (their commit is part of the block);
+* a rated block opened inside an enabled section (``ProgramBuilder.enabled``) runs in its
+  slot only while the enable is TRUE (``run`` is ``slot_P = k AND enable``);
 * every value of the block read outside it (by another block, the top level, the next value
   of a state of another owner, an output) is its *hold*: the value it had when the block
-  last ran, or, before the block first runs, ``init`` = the value of the node's declared
-  range nearest to zero (0 when the range contains 0; FALSE for a BOOL). On a scan where the
+  last ran, or, before the block first runs, ``init``: the value the program declared
+  (``ProgramBuilder.initial_hold``), else the value of the node's declared range nearest to
+  zero (0 when the range contains 0; FALSE for a BOOL). On a scan where the
   block runs, readers see the value just computed. ``Program.holds`` lists them
   (:class:`Hold`); in the generated ST a hold is the FUNCTION_BLOCK's VAR_OUTPUT, which keeps
   its value between calls, with ``init`` as its initial value; in the executor, C and numpy
@@ -503,6 +506,9 @@ class Block:
     phase: int = 0
     run: Node | None = None
     holds: list[Hold] = field(default_factory=list)
+    #: the DSL's enable (``ProgramBuilder.enabled``) the rated block was opened in, if any:
+    #: then ``run`` is its slot AND that enable
+    enable: object = None
 
     @property
     def rated(self) -> bool:

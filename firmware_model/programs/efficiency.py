@@ -22,18 +22,24 @@ __all__ = ["efficiency_block"]
 C_RANGE = 50.0
 
 
-def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a):
-    """Returns (eta+, transfer) with transfer = (v_x row, omega row).
+def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a,
+                     period: int = 1, phase: int = 0):
+    """Returns (eta+, transfer, block) with transfer = (v_x row, omega row).
 
+    ``period``, ``phase``: the block's slot in a multi-rate schedule (``ir`` module
+    docstring, "Rates"); it then steps with h = period * T (``EfficiencyObserver(period=h)``),
+    and the caller applies eta+ and transfer on the scans the block runs only
+    (``ProgramBuilder.ran``).
     Equations: MODEL.md §5 (efficiency observer), docs/ftc.md §3.
     """
     veh = params.vehicle
-    T = params.timing.controller_period
+    T = params.timing.controller_period * period
     (b11, b12), (b21, b22) = actuated_input_matrix(veh)
     with p.block("EfficiencyObserver", doc="actuator efficiency eta per motor from the "
                  "observer's actuated-row residual",
                  source="firmware_model/reference/efficiency.py",
-                 equations="MODEL.md §5 (paper eq. 49, correction form)"):
+                 equations="MODEL.md §5 (paper eq. 49, correction form)",
+                 period=period, phase=phase) as blk:
         m11, m12 = u[0] * p.const(b11), u[1] * p.const(b12)
         m21, m22 = u[0] * p.const(b21), u[1] * p.const(b22)
         eL, eR = eta
@@ -66,4 +72,4 @@ def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a):
             new_eta.append(select(hold, eta[i], e_new))
         dL, dR = new_eta[0] - eL, new_eta[1] - eR
         transfer = (m11 * dL + m12 * dR, m21 * dL + m22 * dR)
-    return new_eta, transfer
+    return new_eta, transfer, blk

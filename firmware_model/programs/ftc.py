@@ -30,6 +30,7 @@ from firmware_model.programs.observers import RANGES, gain_schedule_block, obser
 from firmware_model.programs.process_image import declare_inputs, latch
 from firmware_model.programs.tracking import kinematic_block, reference_block, sliding_mode_block
 from firmware_model.reference.efficiency import EfficiencyGains
+from firmware_model.reference.ftc import RATES
 from firmware_model.reference.observers import ObserverGains
 
 __all__ = ["build", "SPLIT_PRODUCTS"]
@@ -44,11 +45,19 @@ SPLIT_PRODUCTS = False
 SPLIT_CONST_PRODUCTS = True
 
 
-def build(params, gains, target=S7_1200, gainset=None):
+def build(params, gains, target=S7_1200, gainset=None, rates=None):
     """The IR of ``ftc`` with ``gains`` (an ``FTCGains``) and the committed gain file.
 
+    ``rates``: block -> (period, phase), the multi-rate schedule (default
+    ``reference.ftc.RATES``, the float reference's; ``{}``: every block on every scan).
     Equations: MODEL.md §4-5, docs/ftc.md.
     """
+    rates = dict(RATES) if rates is None else dict(rates)
+
+    def rate(block):
+        period, phase = rates.get(block, (1, 0))
+        return {"period": int(period), "phase": int(phase)}
+
     if gainset is None:
         from firmware_model.gains import load_gains  # lazy: kept, its line is cited in the ST
 
@@ -85,8 +94,6 @@ def build(params, gains, target=S7_1200, gainset=None):
     armed = p.state("armed", boolean=True, program_level=True, doc="residual tests armed")
     faulty = [p.state(f"faulty_{i}", boolean=True, program_level=True,
                       doc="latched sensor fault flag") for i in range(5)]
-    track_started = p.state("track_started", boolean=True, program_level=True,
-                            doc="tracking law initialised")
 
     with p.block("InputLatch", doc="last valid sample of each channel (interface.InputLatch)",
                  source="firmware_model/interface.py", equations="MODEL.md §2 (outputs y)"):
@@ -111,7 +118,8 @@ def build(params, gains, target=S7_1200, gainset=None):
     valid, fp, flags, sc_x2 = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed,
                                         started, faulty)
     with p.enabled(started):
-        sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices)
+        sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices,
+                                    **rate("GainSchedule"))
         x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
                                         u_eff, sin_cos_x2=sc_x2)
     zero = p.const(0.0)
@@ -121,18 +129,26 @@ def build(params, gains, target=S7_1200, gainset=None):
     fw_new = [select(started, fw_o[j], fws[j]) for j in (0, 1)]
 
     with p.enabled(active):
-        eta_new, transfer = efficiency_block(p, params, eg, k_lin, u_prev, etas,
-                                             (d_obs[0], d_obs[2]))
+        eta_blk, transfer, eff = efficiency_block(p, params, eg, k_lin, u_prev, etas,
+                                                  (d_obs[0], d_obs[2]),
+                                                  **rate("EfficiencyObserver"))
+        if eff.rated:
+            # a rated efficiency observer's eta+ and transfer apply on the scans it runs;
+            # between them eta holds and nothing more leaves d_hat (reference: FTC.step)
+            ran_eff = p.ran(eff)
+            eta_new = [select(ran_eff, eta_blk[j], etas[j]) for j in (0, 1)]
+            transfer = [select(ran_eff, t, zero) for t in transfer]
+        else:
+            eta_new = eta_blk
         d_new = [(d_obs[0] - transfer[0]).clamp(-Rd[0], Rd[0]), d_obs[1],
                  (d_obs[2] - transfer[1]).clamp(-Rd[2], Rd[2])]
-        first = ~track_started
-        th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y, first,
-                                         gains.omega_r_filter)
+        th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y,
+                                         gains.omega_r_filter, **rate("RefDifferentiator"))
         # likewise the pose seen by the laws is the reference point until the first pose
         x_law = [select(active, x_new[0], io.ref_x), select(active, x_new[1], io.ref_y),
                  *x_new[2:]]
         v_d, w_d, dv, dw = kinematic_block(p, params, gains, x_law, io.ref_x, io.ref_y,
-                                           th_r, v_r, w_r, first)
+                                           th_r, v_r, w_r, **rate("KinematicLaw"))
         tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_new[2]),
                                           eta_new, v_d, w_d, dv, dw)
         with p.block("Arming", doc="the residual tests are armed once the vehicle has "
@@ -172,7 +188,6 @@ def build(params, gains, target=S7_1200, gainset=None):
     armed.next(select(active, armed_new, armed))
     for i in range(5):
         faulty[i].next(select(started, flags[i], faulty[i]))
-    track_started.next(track_started | active)
 
     p.output("TAU_L", taus[0].clamp(-lim, lim, frac=16), doc="left motor torque [N m]")
     p.output("TAU_R", taus[1].clamp(-lim, lim, frac=16), doc="right motor torque [N m]")

@@ -56,7 +56,8 @@ RANGES = {
 }
 
 
-def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int = 1):
+def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int = 1,
+                        period: int = 1, phase: int = 0):
     """The interpolated gains: dict name -> matrix (list of rows of Sig; None for rows that
     are zero in every grid point).
 
@@ -65,6 +66,10 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
     rest; a slot counter 0..slices-1 advances once per scan the block runs, and position m's
     entry of the current slot is re-interpolated from the position's table (its ``slices``
     entry tables one after the other, looked up at ``slot * cells + corner``).
+    ``period``, ``phase``: the block's slot in a multi-rate schedule (``ir`` module docstring,
+    "Rates"): the slice counter then advances once per run, and before the first run the
+    gains the observer reads hold the gains at rest (``initial_hold``), as
+    ``gain_schedule.RatedGainSchedule`` does.
     Equations: MODEL.md §4 (LPV gains), docs/synthesis.md.
     """
     vx_axis = np.asarray(gainset.vx_axis, dtype=float)
@@ -77,10 +82,13 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
     doc = "bilinear interpolation of the LMI gain tables in (v_x, omega), clamped to the box"
     if slices > 1:
         doc += f"; {slices} slices, one re-interpolated per scan"
+    if period > 1:
+        doc += f"; runs every {period} scans, in slot {phase}"
     with p.block("GainSchedule", doc=doc,
                  source="firmware_model/gains.py (GainSet.interpolate), "
                  "firmware_model/gain_schedule.py",
-                 equations="MODEL.md §4 (LPV gains L(rho)), docs/synthesis.md"):
+                 equations="MODEL.md §4 (LPV gains L(rho)), docs/synthesis.md",
+                 period=period, phase=phase):
         def cell(v, axis):
             a0, da, n = float(axis[0]), float(axis[1] - axis[0]), len(axis)
             u = (limit(a0, v, float(axis[-1])) - p.const(a0)) * p.const(1.0 / da)
@@ -154,6 +162,7 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
                                 frac=qv if math.ceil(lim * 2.0**qv) <= DINT_MAX else None,
                                 doc=f"{name}[{r}][{c}], refreshed on slot {k}")
                     cur = select(now[k], val, g)
+                    p.initial_hold(cur, float(rest[name][r, c]))
                     g.next(cur)
                     value[(name, r, c)] = cur
         out = {}

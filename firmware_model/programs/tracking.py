@@ -29,19 +29,31 @@ REF_JUMP = 1.0
 HEADING_JUMP = 8.0
 
 
-def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
-                    omega_r_filter: float):
+def _first_run(p: ProgramBuilder, name: str) -> Sig:
+    """TRUE on the first run of the current block (its own state: in a rated block the
+    first run need not be the first scan of the tracking law)."""
+    ran = p.state(name, boolean=True, doc="the block has run")
+    ran.next(ran | ~ran)
+    return ~ran
+
+
+def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, omega_r_filter: float,
+                    period: int = 1, phase: int = 0):
     """Differentiate the reference point: (theta_r, v_r, omega_r) (``TrackingLaw.reference``),
     omega_r low-passed with time constant ``omega_r_filter`` [s].
 
-    ``first``: the tracking law's first scan (differentiators start at the sample).
+    The differentiators start at the sample on the block's first run. ``period``, ``phase``:
+    its slot in a multi-rate schedule (``ir`` module docstring, "Rates"); it then steps with
+    h = period * T, as ``TrackingLaw(ref_period=period)`` does.
     Equations: MODEL.md §4 (differentiator), docs/ftc.md §5.
     """
-    T = params.timing.controller_period
+    T = params.timing.controller_period * period
     dg = DifferentiatorGains(T)
     with p.block("RefDifferentiator", doc="fixed-time differentiator on the reference point "
                  "and on its unwrapped heading", source=SRC,
-                 equations="MODEL.md §4 (differentiator), §7 (implicit discretisation)"):
+                 equations="MODEL.md §4 (differentiator), §7 (implicit discretisation)",
+                 period=period, phase=phase):
+        first = _first_run(p, "ref_started")
         _, dx = differentiator_channel(p, "ref_x", x_r, first, dg, -1000.0, 1000.0, 5.0,
                                        jump=REF_JUMP)
         _, dy = differentiator_channel(p, "ref_y", y_r, first, dg, -1000.0, 1000.0, 5.0,
@@ -64,17 +76,21 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, first: Sig,
 
 
 def kinematic_block(p: ProgramBuilder, params, gains, x_hat, x_r: Sig, y_r: Sig,
-                    th_r: Sig, v_r: Sig, w_r: Sig, first: Sig):
-    """Course-angle Kanayama law and the command differentiator (``TrackingLaw.step``).
+                    th_r: Sig, v_r: Sig, w_r: Sig, period: int = 1, phase: int = 0):
+    """Course-angle Kanayama law and the command differentiator
+    (``TrackingLaw.kinematic``); the differentiator starts at the sample on the block's
+    first run. ``period``, ``phase``: as ``reference_block`` (h = period * T).
 
     Returns (v_d, omega_d, dv_d, domega_d).
     Equations: MODEL.md §5 (kinematic law), docs/ftc.md §5.
     """
-    T = params.timing.controller_period
+    T = params.timing.controller_period * period
     with p.block("KinematicLaw", doc="pose error in the body frame (course angle theta + "
                  "beta) to desired body velocities; differentiator on the command",
                  source=SRC + ", firmware_model/reference/kinematic.py",
-                 equations="MODEL.md §5 (nonholonomy decision: Kanayama outer law)"):
+                 equations="MODEL.md §5 (nonholonomy decision: Kanayama outer law)",
+                 period=period, phase=phase):
+        first = _first_run(p, "kin_started")
         X, Y, th, vx, vy = x_hat[0], x_hat[1], x_hat[2], x_hat[3], x_hat[4]
         # beta = atan(v_y / v_x) for v_x > 0.1 (atan2 with a positive x is the same)
         moving = vx > p.const(0.1)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from firmware_model.gain_schedule import SlicedGainSchedule
+from firmware_model.gain_schedule import RatedGainSchedule, SlicedGainSchedule
 from firmware_model.gains import load_gains
 from firmware_model.interface import CHANNELS, Controller, Measurement, Reference
 from firmware_model.lpv import nominal_rhs
@@ -40,7 +40,15 @@ from firmware_model.reference.fdi import ResidualTest, ResidualTestGains
 from firmware_model.reference.observers import ObserverGains, ObserverHierarchy
 from firmware_model.reference.tracking import TrackingGains, TrackingLaw
 
-__all__ = ["FTCGains", "FTC"]
+__all__ = ["FTCGains", "FTC", "RATES"]
+
+#: The multi-rate schedule (docs/firmware.md, "The multi-rate program"): block -> (period in
+#: controller periods, phase). Four slots of a 40 ms frame, one slow block each; the input
+#: latch, the fault isolation, the observer, the sliding-mode law and the arming run every
+#: period. The PLC program (``programs.ftc``) declares the same rates on its blocks, so this
+#: controller and the program mirror one another block for block, slot for slot.
+RATES = {"RefDifferentiator": (4, 0), "KinematicLaw": (4, 1), "GainSchedule": (4, 2),
+         "EfficiencyObserver": (4, 3)}
 
 
 @dataclass(frozen=True)
@@ -81,6 +89,8 @@ class FTC(Controller):
     #: Where the efficiency observer's acceleration comes from: "observer" (default) or
     #: "differentiator" (the paper's route; see efficiency.py).
     efficiency_source: str = "observer"
+    #: The multi-rate schedule (``RATES``); ``{}`` runs every block on every period.
+    rates: dict = field(default_factory=lambda: dict(RATES))
 
     name = "ftc"
 
@@ -96,15 +106,21 @@ class FTC(Controller):
             # the disturbance model the H2 tables were designed with
             self.observer_gains = dataclasses.replace(
                 self.observer_gains, d_leak=gainset.disturbance_leak)
-            # re-interpolated a slice per scan, as the PLC program does (gain_schedule.py)
+            # re-interpolated a slice per run, as the PLC program does (gain_schedule.py)
             self.gain_table = SlicedGainSchedule(gainset, self.observer_gains.gain_slices)
+            if "GainSchedule" in self.rates:
+                self.gain_table = RatedGainSchedule(self.gain_table,
+                                                    *self.rates["GainSchedule"])
         else:
             self.gains_hash = "given"
         veh = self.params.vehicle
         T = self.period
         self.obs = ObserverHierarchy(self.params, self.observer_gains, self.gain_table)
-        self.eff = EfficiencyObserver(veh, self.efficiency_gains, T)
-        self.track = TrackingLaw(self.params, self.gains)
+        self.eff = EfficiencyObserver(veh, self.efficiency_gains,
+                                      self._rate("EfficiencyObserver")[0] * T)
+        self.track = TrackingLaw(self.params, self.gains,
+                                 ref_period=self._rate("RefDifferentiator")[0],
+                                 kin_period=self._rate("KinematicLaw")[0])
         g = self.gains
         self.fdi = ResidualTest(g.fdi_floor, g.fdi_margin,
                                 ResidualTestGains(g.k_sigma, g.n_confirm), T)
@@ -125,6 +141,16 @@ class FTC(Controller):
         self._calm = 0.0
         self._u_f = [0.0, 0.0]
 
+    def _rate(self, block: str) -> tuple[int, int]:
+        """(period, phase) of a block in the multi-rate schedule; (1, 0): every period."""
+        return tuple(self.rates.get(block, (1, 0)))
+
+    def _runs(self, block: str) -> bool:
+        """Whether ``block`` runs on this period: scan number k - 1 (0 on the first) in its
+        slot (``ir`` module docstring, "Rates")."""
+        period, phase = self._rate(block)
+        return (self.k - 1) % period == phase
+
     def _flag(self, i: int) -> None:
         if not self.faulty[i]:
             self.faulty[i] = True
@@ -132,6 +158,8 @@ class FTC(Controller):
 
     def step(self, meas: Measurement, ref: Reference) -> tuple[float, float]:
         self.k += 1
+        if isinstance(self.gain_table, RatedGainSchedule):
+            self.gain_table.tick = self.k - 1
         y, valid = self.inputs.update(meas)
         obs = self.obs
         lim = self.params.vehicle.tau_max
@@ -155,16 +183,19 @@ class FTC(Controller):
             self.u = (0.0, 0.0)
             return self.u
         x = obs.x
-        if self.efficiency_source == "observer":
-            r = self.eff.residual_from_observer((obs.d[3], obs.d[5]), self.u)
-        else:
-            f = nominal_rhs(self.params.vehicle, x, (0.0, 0.0))
-            r = self.eff.residual_from_velocities(x[3], x[5], (f[3], f[5]))
-        self.eta = self.eff.step(r, self.u)
-        # what eta_hat now explains leaves d_hat, so the prediction is not counted twice
-        obs.d[3] -= self.eff.transfer[0]
-        obs.d[5] -= self.eff.transfer[1]
-        u = self.track.step(x, obs.d, self.eta, ref.x, ref.y)
+        if self._runs("EfficiencyObserver"):
+            if self.efficiency_source == "observer":
+                r = self.eff.residual_from_observer((obs.d[3], obs.d[5]), self.u)
+            else:
+                f = nominal_rhs(self.params.vehicle, x, (0.0, 0.0))
+                r = self.eff.residual_from_velocities(x[3], x[5], (f[3], f[5]))
+            self.eta = self.eff.step(r, self.u)
+            # what eta_hat now explains leaves d_hat, so the prediction is not counted twice
+            obs.d[3] -= self.eff.transfer[0]
+            obs.d[5] -= self.eff.transfer[1]
+        u = self.track.step(x, obs.d, self.eta, ref.x, ref.y,
+                            run_ref=self._runs("RefDifferentiator"),
+                            run_kin=self._runs("KinematicLaw"))
         self.u = u
         self._update_arming(x, ref, u)
         return u

@@ -72,13 +72,24 @@ class TrackingGains:
 
 
 class TrackingLaw:
-    def __init__(self, params: Params, gains: TrackingGains):
+    """The three stages of the tracking law. ``ref_period`` and ``kin_period`` (controller
+    periods, default 1) are the rates of the reference differentiation and of the kinematic
+    law with its command differentiator in a multi-rate schedule (docs/firmware.md, "The
+    multi-rate program"): each stage then steps with h = its period times T, and ``step``
+    runs it only when told (``run_ref``, ``run_kin``); between its runs its outputs
+    (``ref``, ``cmd``, ``dcmd``) hold, and before its first run they are zero, as the PLC
+    program's held block outputs (``ir`` module docstring, "Rates")."""
+
+    def __init__(self, params: Params, gains: TrackingGains, ref_period: int = 1,
+                 kin_period: int = 1):
         self.params = params
         self.g = gains
         T = params.timing.controller_period
-        self.ref_diff = FixedTimeDifferentiator(T, channels=2)
-        self.head_diff = FixedTimeDifferentiator(T, channels=1)
-        self.cmd_diff = FixedTimeDifferentiator(T, channels=2)
+        self.h_ref = ref_period * T
+        self.h_kin = kin_period * T
+        self.ref_diff = FixedTimeDifferentiator(self.h_ref, channels=2)
+        self.head_diff = FixedTimeDifferentiator(self.h_ref, channels=1)
+        self.cmd_diff = FixedTimeDifferentiator(self.h_kin, channels=2)
         self.law = SlidingModeLaw(params.vehicle, gains.sliding, T)
         self.reset()
 
@@ -87,13 +98,15 @@ class TrackingLaw:
         self.head_diff.reset()
         self.cmd_diff.reset()
         self.law.reset()
-        self._first = True
+        self._first = True       # the reference differentiation's first run
+        self._cmd_first = True   # the kinematic law's first run
         self._theta_unwrapped = 0.0
         self._theta_prev = 0.0
         self._w_r = 0.0
         self.ref = (0.0, 0.0, 0.0, 0.0, 0.0)  # x_r, y_r, theta_r, v_r, omega_r
         self.ref_rates = (0.0, 0.0, 0.0, 0.0)  # differentiator: x_r, y_r estimates and rates
         self.cmd = (0.0, 0.0)
+        self.dcmd = (0.0, 0.0)
 
     def reference(self, x_r: float, y_r: float) -> tuple[float, float, float, float, float]:
         """Differentiate the reference point: (x_r, y_r, theta_r, v_r, omega_r)."""
@@ -113,15 +126,31 @@ class TrackingLaw:
         if self._first:
             self._w_r = w_raw
         else:
-            T = self.params.timing.controller_period
-            self._w_r += T / (self.g.omega_r_filter + T) * (w_raw - self._w_r)
+            h = self.h_ref
+            self._w_r += h / (self.g.omega_r_filter + h) * (w_raw - self._w_r)
+        self._first = False
         self.ref = (x_r, y_r, th, v_r, self._w_r)
         self.ref_rates = (float(f[0]), float(f[1]), dx, dy)
         return self.ref
 
-    def step(self, x_hat, d_hat, eta_hat, x_r: float, y_r: float) -> tuple[float, float]:
-        """Torques from the estimated state (6), disturbance (6), efficiency (2), reference."""
-        _, _, th_r, v_r, w_r = self.reference(x_r, y_r)
+    def step(self, x_hat, d_hat, eta_hat, x_r: float, y_r: float, run_ref: bool = True,
+             run_kin: bool = True) -> tuple[float, float]:
+        """Torques from the estimated state (6), disturbance (6), efficiency (2), reference;
+        ``run_ref``/``run_kin``: whether the reference differentiation and the kinematic law
+        run on this period (class docstring)."""
+        if run_ref:
+            self.reference(x_r, y_r)
+        if run_kin:
+            self.kinematic(x_hat, x_r, y_r)
+        f = nominal_rhs(self.params.vehicle, x_hat, (0.0, 0.0))
+        v_d, w_d = self.cmd
+        return self.law.step((x_hat[3], x_hat[5]), (v_d, w_d), self.dcmd,
+                             (f[3], f[5]), (d_hat[3], d_hat[5]), eta_hat)
+
+    def kinematic(self, x_hat, x_r: float, y_r: float) -> None:
+        """The kinematic outer law and its command differentiator: ``cmd`` = (v_d, omega_d)
+        and ``dcmd`` their derivative, from the estimated pose and the last ``ref``."""
+        _, _, th_r, v_r, w_r = self.ref
         # the course angle theta + beta, beta = atan(v_y / v_x): with side slip the vehicle
         # moves along its course, not its heading, and the kinematic law is a law for the
         # direction of motion (without this, Kanayama's equilibrium on the circle has
@@ -130,11 +159,9 @@ class TrackingLaw:
         beta = math.atan(vy / vx) if vx > 0.1 else 0.0
         ex, ey, eth = body_errors(x_hat[0], x_hat[1], x_hat[2] + beta, x_r, y_r, th_r)
         v_d, w_d = kanayama(self.g.kinematic, ex, ey, eth, v_r, w_r)
-        if self._first:
+        if self._cmd_first:
             self.cmd_diff.reset((v_d, w_d))
-            self._first = False
+            self._cmd_first = False
         _, dcmd = self.cmd_diff.update((v_d, w_d))
-        f = nominal_rhs(self.params.vehicle, x_hat, (0.0, 0.0))
         self.cmd = (v_d, w_d)
-        return self.law.step((x_hat[3], x_hat[5]), (v_d, w_d), (float(dcmd[0]), float(dcmd[1])),
-                             (f[3], f[5]), (d_hat[3], d_hat[5]), eta_hat)
+        self.dcmd = (float(dcmd[0]), float(dcmd[1]))

@@ -43,19 +43,31 @@ def run(args) -> int:
         rows = []
         for blk in out["blocks"]:
             ins = blk["instructions"]
-            rows.append({"block": blk["name"], "word": ins.get("word", 0),
+            rate = "every scan" if blk["period_scans"] == 1 else \
+                f"{blk['period_ms']:g} ms, slot {blk['phase']}"
+            rows.append({"block": blk["name"], "rate": rate, "word": ins.get("word", 0),
                          "real": ins.get("real", 0), "bit": ins.get("bit", 0),
                          "ops": sum(blk["ops"].values()), "us": blk["time_us"],
                          "share": f"{100 * blk['share_of_period']:.1f} %",
                          "bytes": blk["state_bytes"]})
-        rows.append({"block": "total", "us": out["total_us"],
+        rows.append({"block": "worst scan", "rate": f"tick {out['worst_tick']['tick']}",
+                     "us": out["total_us"],
                      "share": f"{100 * out['share_of_period']:.1f} %",
                      "bytes": out["state_bytes"]})
-        print_table(rows, [("block", "block"), ("ops", "IR ops"), ("word", "word ins"),
-                           ("real", "real ins"), ("bit", "bit ins"), ("us", "time [us]"),
+        print_table(rows, [("block", "block"), ("rate", "rate"), ("ops", "IR ops"),
+                           ("word", "word ins"), ("real", "real ins"), ("bit", "bit ins"),
+                           ("us", "time [us]"),
                            ("share", "of scan"), ("bytes", "state [B]")],
                     title=f"{args.controller} on {target.name}, {cost.period_ms:g} ms scan, "
                           f"{target.clock_hz / 1e6:g} MHz")
+        if out["hyperperiod_scans"] > 1:
+            print(f"multi-rate schedule, {out['hyperperiod_scans']} scans per frame "
+                  f"(phase slots in one task; the budget is the worst scan):")
+            for sl in out["slots"]:
+                names = ", ".join(sl["rated_blocks"]) or "(fast blocks only)"
+                print(f"  scan {sl['tick']} (+{sl['offset_ms']:g} ms): {sl['time_us']:.0f} us, "
+                      f"{100 * sl['share_of_period']:.1f} %: {names}")
+            print(f"every block once (single-rate): {out['all_blocks_us']:.0f} us")
         verdict = "within" if cost.within_budget else "OVER"
         print(f"state {out['state_bytes']} B + tables {out['const_bytes']} B = "
               f"{out['memory_bytes']} B of {out['memory_budget_bytes']} B; "

@@ -131,6 +131,8 @@ class ProgramBuilder:
         self._splitting = False
         #: period -> the slot counter of that period (``slot``)
         self._slots: dict[int, StateSig] = {}
+        #: id(node) -> the real value its hold starts at (``initial_hold``)
+        self._hold_inits: dict[int, float] = {}
 
     # -- structure ---------------------------------------------------------------------
     @contextlib.contextmanager
@@ -187,6 +189,13 @@ class ProgramBuilder:
         self._slots[period] = c
         return c
 
+    def initial_hold(self, value: Sig, real: float) -> Sig:
+        """Declare the value ``value`` (of a rated block) holds before its block first runs
+        (``ir`` module docstring, "Rates"; default: the value of its range nearest zero);
+        rounded to its format and limited to its range. Returns ``value``."""
+        self._hold_inits[id(value.node)] = float(real)
+        return value
+
     def ran(self, blk: Block) -> Sig:
         """TRUE on the scans where the rated block ``blk`` runs (its ``run`` node)."""
         if blk.run is None:
@@ -212,10 +221,17 @@ class ProgramBuilder:
                                   f"[0, {period - 1}], got {phase!r}")
         blk = Block(name=name, doc=doc, source=source, equations=equations, period=period,
                     phase=phase)
+        blk.enable = None
         if period > 1:
             c = self.slot(period)
             run = self._cmp("eq", c, self.const(float(phase), frac=0))
             run.node.name = f"{c.state.name}_is_{phase}"
+            if self._enable is not None:
+                # inside an enabled section the block runs in its slot only while the
+                # enable is TRUE (its states then need no SEL of their own: StateSig.next)
+                run = run & self._enable
+                run.node.name = f"run_{name}"
+                blk.enable = self._enable
             blk.run = run.node
         self.prog.blocks.append(blk)
         self._block = blk
@@ -765,8 +781,7 @@ class ProgramBuilder:
         self._holds(prog)
         return prog
 
-    @staticmethod
-    def _holds(prog: Program) -> None:
+    def _holds(self, prog: Program) -> None:
         """The values of each rated block that are read outside it (``ir.Hold``)."""
         readers: dict[int, Node] = {}
         for n in prog.nodes:
@@ -786,7 +801,11 @@ class ProgramBuilder:
         base = len(prog.states)
         for nid in sorted(readers):
             a = readers[nid]
-            h = Hold(node=a, index=base + len(prog.holds), init=hold_init(a.type))
+            init = hold_init(a.type)
+            if id(a) in self._hold_inits and not a.is_bool:
+                raw = round_raw(self._hold_inits[id(a)], a.type.frac)
+                init = max(a.type.lo, min(a.type.hi, raw))
+            h = Hold(node=a, index=base + len(prog.holds), init=init)
             prog.holds.append(h)
             a.block.holds.append(h)
 

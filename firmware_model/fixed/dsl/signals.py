@@ -153,6 +153,9 @@ class StateSig(Sig):
         if st.next is not None:
             raise FixedPointError(f"state {st.name!r}: next value set twice")
         enable = self.b._enable
+        blk = st.block
+        if blk is not None and blk.rated and getattr(blk, "enable", None) is enable:
+            enable = None  # the block runs only while the enable is TRUE (builder.block)
         if enable is not None:
             # inside an enabled section the state keeps its value while the enable is FALSE
             value = select(enable, value, self)
