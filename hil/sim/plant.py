@@ -4,8 +4,10 @@ State ``x = [X, Y, theta, v_x, v_y, omega, phi_L, phi_R]``: the six rigid-body s
 paper plus the two drive-wheel angles, which the encoders count. The plant integrates with
 classical RK4 at a fixed step (1 ms default) while the torque is held over a controller period.
 
-Written with scalar ``math`` on purpose: the right-hand side has a few dozen operations, where
-numpy's per-call overhead would dominate (the closed loop must run at >= 50x real time).
+The right-hand side and the RK4 loop are written once over an arithmetic namespace
+(``hil.sim.shapes``): Python floats for one scenario (numpy's per-call overhead would dominate a
+few dozen operations; the closed loop must run at >= 50x real time), numpy arrays for a batch
+(:class:`BatchedPlant`), the same bits.
 """
 
 from __future__ import annotations
@@ -16,8 +18,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_model.params import DEFAULT, Params, Vehicle
+from hil.sim.shapes import ARRAY, SCALAR, rk4, scalar_form
 
-__all__ = ["Actuator", "TrackForces", "Plant", "rhs", "track_forces", "slip_from_force"]
+__all__ = ["Actuator", "TrackForces", "Plant", "BatchedPlant", "rhs", "track_forces",
+           "slip_from_force"]
 
 N_STATE = 8
 
@@ -66,73 +70,81 @@ def track_forces(veh: Vehicle, vx: float, vy: float, w: float) -> TrackForces:
     return TrackForces(F_rLx, F_rRx, F_rLy, F_rRy, beta, a_y, D, F_l, tau_s, tau_f)
 
 
-def slip_from_force(veh: Vehicle, force: float) -> float:
+def slip_from_force(veh: Vehicle, force, ops=SCALAR):
     """Track slip from traction force, linear slip stiffness: Theta = F / (k_s M g / 2).
 
     Clamped to +-slip_max. Positive slip (driving) makes the wheel turn faster than the track
     moves over the ground: v = r Omega (1 - Theta) (MODEL.md §2, "Track slip").
     """
     theta = force / (veh.k_slip * 0.5 * veh.M * veh.g)
-    return max(-veh.slip_max, min(veh.slip_max, theta))
+    return ops.clip(theta, -veh.slip_max, veh.slip_max)
 
 
-def _make_rhs(veh: Vehicle):
-    """Compile the right-hand side for one vehicle into a closure over local constants.
+def _paper_rhs(veh: Vehicle, ops=SCALAR):
+    """The right-hand side of MODEL.md §2 for one vehicle, over ``ops`` (floats or arrays,
+    ``hil.sim.shapes``): ``f(X, Y, theta, v_x, v_y, omega, phi_L, phi_R, F_dx, tau_d, kL, kR)``.
 
     Algebraically equal to ``track_forces`` (tests compare them): with beta = arctan(v_y/v_x),
     cos beta = |v_x|/v and sin beta = sgn(v_x) v_y / v, so a_y = sgn(v_x) omega v_y,
-    D = L omega v_y v / (2 gamma g v_x), F_l = |omega| M v v_y / v_x, tau_s = F_l D.
+    D = L omega v_y v / (2 gamma g v_x), F_l = |omega| M v v_y / v_x, tau_s = F_l D; below
+    |v_x| < eps there is no side slip (F_l = tau_s = 0). kL, kR = 1 / (r (1 - Theta)) per side:
+    wheel speed per track speed.
     """
     M = veh.M
-    I = veh.I  # noqa: E741 - the paper's name
     hB = veh.half_B
     eps = veh.eps_friction
     F0 = veh.rolling_force
     L_over = veh.L / (2.0 * veh.gamma_t * veh.g)
     half_L = 0.5 * veh.L
-    F_coulomb = veh.gamma_t * M * veh.g
-    r = veh.r
+    F_c = veh.gamma_t * M * veh.g
     inv_M = 1.0 / M
-    inv_I = 1.0 / I
-    cos = math.cos
-    sin = math.sin
-    sqrt = math.sqrt
+    inv_I = 1.0 / veh.I
+    cos, sin, sqrt, absf, where = ops.cos, ops.sin, ops.sqrt, ops.abs, ops.where
 
-    def rhs_fn(X, Y, th, vx, vy, w, F_dx, tau_d, kL, kR):
-        # kL, kR = 1 / (r (1 - Theta)) per side: wheel speed per track speed.
+    def f(X, Y, th, vx, vy, w, pL, pR, F_dx, tau_d, kL, kR):
         c = cos(th)
         s = sin(th)
         vL = vx - hB * w
         vR = vx + hB * w
-        gL = F0 / ((vL if vL >= 0.0 else -vL) + eps)
-        gR = F0 / ((vR if vR >= 0.0 else -vR) + eps)
-        if vx >= eps or vx <= -eps:
-            v = sqrt(vx * vx + vy * vy)
-            F_l = (w if w >= 0.0 else -w) * M * v * vy / vx
-            D = L_over * w * vy * v / vx
-            if D > half_L or D < -half_L:   # the rotation centre at the track's end
-                D = half_L if D > 0.0 else -half_L
-                F_l = F_coulomb if (w > 0.0) == (D > 0.0) else -F_coulomb
-            tau_s = F_l * D
-        else:
-            F_l = 0.0
-            tau_s = 0.0
+        gL = F0 / (absf(vL) + eps)
+        gR = F0 / (absf(vR) + eps)
+        big = (vx >= eps) | (vx <= -eps)
+        vxs = where(big, vx, 1.0)           # both arms are evaluated in the array shape
+        v = sqrt(vx * vx + vy * vy)
+        F_l = where(big, absf(w) * M * v * vy / vxs, 0.0)
+        D = L_over * w * vy * v / vxs
+        out = (D > half_L) | (D < -half_L)  # the rotation centre at the track's end
+        Dc = where(D > 0.0, half_L, -half_L)
+        D = where(out, Dc, D)
+        F_l = where(out & big, where((w > 0.0) == (Dc > 0.0), F_c, -F_c), F_l)
+        tau_s = where(big, F_l * D, 0.0)
         dvx = inv_M * (F_dx - (gL * vL + gR * vR)) + vy * w
         dvy = inv_M * (F_l - (gL + gR) * vy) - vx * w
         dw = inv_I * (tau_d - hB * (gR * vR - gL * vL) - tau_s)
         return (vx * c - vy * s, vx * s + vy * c, w, dvx, dvy, dw, vL * kL, vR * kR)
 
-    return rhs_fn, r
+    return f
+
+
+#: the scalar form of ``_paper_rhs`` (its selections as conditional expressions)
+_paper_rhs_scalar = scalar_form(_paper_rhs)
 
 
 def rhs(veh: Vehicle, x, tau_L_eff: float, tau_R_eff: float) -> np.ndarray:
     """Time derivative of the 8-state at torques that already passed efficiency and limits."""
-    fn, r = _make_rhs(veh)
-    F_dx = (tau_L_eff + tau_R_eff) * veh.force_per_torque
+    return np.array(_paper_rhs_scalar(veh)(*[float(v) for v in x[:8]],
+                                    *_drive_inputs(veh, tau_L_eff, tau_R_eff, SCALAR)[:4]))
+
+
+def _drive_inputs(veh: Vehicle, tau_L_eff, tau_R_eff, ops):
+    """(F_dx, tau_d, kL, kR, Theta_L, Theta_R) of the held torques (MODEL.md §2), either shape."""
+    fpt = veh.force_per_torque
+    F_dx = (tau_L_eff + tau_R_eff) * fpt
     tau_d = (tau_R_eff - tau_L_eff) * veh.yaw_per_torque
-    thL = slip_from_force(veh, tau_L_eff * veh.force_per_torque)
-    thR = slip_from_force(veh, tau_R_eff * veh.force_per_torque)
-    return np.array(fn(*x[:6], F_dx, tau_d, 1.0 / (r * (1.0 - thL)), 1.0 / (r * (1.0 - thR))))
+    thL = slip_from_force(veh, tau_L_eff * fpt, ops)
+    thR = slip_from_force(veh, tau_R_eff * fpt, ops)
+    r = veh.r
+    return F_dx, tau_d, 1.0 / (r * (1.0 - thL)), 1.0 / (r * (1.0 - thR)), thL, thR
 
 
 class Actuator:
@@ -155,17 +167,22 @@ class Actuator:
 
 
 class Plant:
-    """Truth model integrated with RK4 at ``params.timing.plant_step``.
+    """Truth model integrated with RK4 at ``params.timing.plant_step``: one scenario (floats).
 
     ``advance(tau_L_eff, tau_R_eff, n)`` holds the (post-actuator) torques for n steps.
+    :class:`BatchedPlant` is the same model over arrays (the same function, ``hil.sim.shapes``).
     """
+
+    ops = SCALAR
+    _model = staticmethod(_paper_rhs_scalar)
 
     def __init__(self, params: Params = DEFAULT, x0=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)):
         self.params = params
         veh = params.vehicle
         self.veh = veh
         self.h = params.timing.plant_step
-        self._rhs, self._r = _make_rhs(veh)
+        self._rhs = self._model(veh, self.ops)
+        self._r = veh.r
         self.actuator = Actuator(veh)
         x0 = list(x0) + [0.0] * (N_STATE - len(x0))
         self.x = [float(v) for v in x0]
@@ -177,40 +194,12 @@ class Plant:
     def state(self) -> np.ndarray:
         return np.array(self.x)
 
-    def advance(self, tau_L_eff: float, tau_R_eff: float, n: int) -> None:
-        veh = self.veh
-        r = self._r
-        F_dx = (tau_L_eff + tau_R_eff) * veh.force_per_torque
-        tau_d = (tau_R_eff - tau_L_eff) * veh.yaw_per_torque
-        thL = slip_from_force(veh, tau_L_eff * veh.force_per_torque)
-        thR = slip_from_force(veh, tau_R_eff * veh.force_per_torque)
+    def advance(self, tau_L_eff, tau_R_eff, n: int) -> None:
+        F_dx, tau_d, kL, kR, thL, thR = _drive_inputs(self.veh, tau_L_eff, tau_R_eff, self.ops)
         self.slip = (thL, thR)
         self.last_tau_eff = (tau_L_eff, tau_R_eff)
-        kL = 1.0 / (r * (1.0 - thL))
-        kR = 1.0 / (r * (1.0 - thR))
-        f = self._rhs
-        h = self.h
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        X, Y, th, vx, vy, w, pL, pR = self.x
-        for _ in range(n):
-            a = f(X, Y, th, vx, vy, w, F_dx, tau_d, kL, kR)
-            b = f(X + h2 * a[0], Y + h2 * a[1], th + h2 * a[2], vx + h2 * a[3],
-                  vy + h2 * a[4], w + h2 * a[5], F_dx, tau_d, kL, kR)
-            c = f(X + h2 * b[0], Y + h2 * b[1], th + h2 * b[2], vx + h2 * b[3],
-                  vy + h2 * b[4], w + h2 * b[5], F_dx, tau_d, kL, kR)
-            d = f(X + h * c[0], Y + h * c[1], th + h * c[2], vx + h * c[3],
-                  vy + h * c[4], w + h * c[5], F_dx, tau_d, kL, kR)
-            X += h6 * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
-            Y += h6 * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
-            th += h6 * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
-            vx += h6 * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
-            vy += h6 * (a[4] + 2.0 * (b[4] + c[4]) + d[4])
-            w += h6 * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
-            pL += h6 * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
-            pR += h6 * (a[7] + 2.0 * (b[7] + c[7]) + d[7])
-        self.x = [X, Y, th, vx, vy, w, pL, pR]
-        self.t += n * h
+        self.x = rk4(self._rhs, self.x, self.h, n, (F_dx, tau_d, kL, kR))
+        self.t += n * self.h
 
     def step_command(self, tau_L: float, tau_R: float, eta_L: float, eta_R: float,
                      n: int) -> tuple[float, float]:
@@ -226,3 +215,15 @@ class Plant:
         r = self._r
         return ((vx - hB * w) / (r * (1.0 - self.slip[0])),
                 (vx + hB * w) / (r * (1.0 - self.slip[1])))
+
+
+class BatchedPlant(Plant):
+    """:class:`Plant` for B scenarios in lockstep: ``x0`` (B, 8), torques (B,); the same
+    right-hand side and RK4 over arrays, bit-identical to B scalar plants (tests/test_batch.py)."""
+
+    ops = ARRAY
+    _model = staticmethod(_paper_rhs)
+
+    def __init__(self, params: Params, x0: np.ndarray):
+        super().__init__(params)
+        self.x = [np.array(x0[:, i], dtype=np.float64) for i in range(N_STATE)]
