@@ -3,24 +3,49 @@
 Position error e_p(t) = ||(X, Y) - (x_r, y_r)||, heading error wrap(theta - theta_r) with
 theta_r = atan2(y_r', x_r'); over the steady window: max and RMS of e_p, max |heading error|;
 settling time: the first t after which e_p stays below 0.1 m (None if it never does).
+
+One run and a batch share every function here: the errors are elementwise (a column of one run
+or the (N, B) errors of ``hil.sim.batch.run_batch``), and :func:`error_metrics` reduces a
+column, or each column of a batch with the same code, so a batched run reports the bits of the
+single runs (``tests/test_batch.py``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SETTLE_THRESHOLD_M", "position_error", "heading_error", "tracking_metrics",
-           "estimate_summary"]
+__all__ = ["SETTLE_THRESHOLD_M", "position_error", "heading_error", "position_error_xy",
+           "heading_error_of", "steady_window", "settling_time", "error_metrics",
+           "tracking_metrics", "estimate_summary"]
 
 SETTLE_THRESHOLD_M = 0.1
 
 
+def position_error_xy(x, y, xr, yr):
+    """||(x, y) - (xr, yr)|| elementwise (floats or arrays of any shape)."""
+    return np.hypot(x - xr, y - yr)
+
+
+def heading_error_of(theta, theta_r):
+    """wrap(theta - theta_r) to [-pi, pi) elementwise (floats or arrays of any shape)."""
+    return (theta - theta_r + np.pi) % (2 * np.pi) - np.pi
+
+
 def position_error(state: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    return np.hypot(state[:, 0] - ref[:, 0], state[:, 1] - ref[:, 1])
+    return position_error_xy(state[:, 0], state[:, 1], ref[:, 0], ref[:, 1])
 
 
 def heading_error(state: np.ndarray, ref_heading: np.ndarray) -> np.ndarray:
-    return (state[:, 2] - ref_heading + np.pi) % (2 * np.pi) - np.pi
+    return heading_error_of(state[:, 2], ref_heading)
+
+
+def steady_window(window: tuple[float, float], t_end: float) -> tuple[float, float]:
+    """The scenario's steady window cut to the run; a run shorter than the window's start
+    (a --duration override) is measured over its second half instead, and says so in
+    ``window_s``."""
+    if window[0] < t_end:
+        return window[0], min(window[1], t_end)
+    return 0.5 * t_end, t_end
 
 
 def settling_time(t: np.ndarray, e: np.ndarray, threshold: float = SETTLE_THRESHOLD_M):
@@ -33,9 +58,7 @@ def settling_time(t: np.ndarray, e: np.ndarray, threshold: float = SETTLE_THRESH
     return float(t[last + 1])
 
 
-def tracking_metrics(t, state, ref, ref_heading, window) -> dict:
-    e = position_error(state, ref)
-    eh = heading_error(state, ref_heading)
+def _column_metrics(t, e, eh, window) -> dict:
     m = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
     if not np.any(m):
         raise ValueError(f"steady window {window!r} holds no samples (t in [{t[0]}, {t[-1]}])")
@@ -45,7 +68,33 @@ def tracking_metrics(t, state, ref, ref_heading, window) -> dict:
         "max_heading_err_ss_rad": float(np.max(np.abs(eh[m]))),
         "settling_time_s": settling_time(t, e),
         "max_pos_err_m": float(np.max(e)),
+        "window_s": list(window),
     }
+
+
+def error_metrics(t, e, eh, window):
+    """The MODEL.md §6 metrics (and ``window_s``) from the position and heading errors.
+
+    One run: ``e``, ``eh`` of shape (N,) and ``window`` a (lo, hi) -> a dict. A batch: shape
+    (N, B) and ``window`` one (lo, hi) per column -> a list of B dicts, each column reduced as
+    one run (so the same bits). Raises ``ValueError`` when a window holds no sample of ``t``.
+    """
+    e, eh = np.asarray(e), np.asarray(eh)
+    if e.ndim == 1:
+        return _column_metrics(t, e, eh, window)
+    windows = list(window)
+    if len(windows) != e.shape[1]:
+        raise ValueError(f"error_metrics: {e.shape[1]} columns, {len(windows)} windows")
+    return [_column_metrics(t, e[:, j], eh[:, j], w) for j, w in enumerate(windows)]
+
+
+def tracking_metrics(t, state, ref, ref_heading, window) -> dict:
+    """:func:`error_metrics` of a trace (true state against the reference), without
+    ``window_s``."""
+    out = error_metrics(t, position_error(state, ref), heading_error(state, ref_heading),
+                        window)
+    del out["window_s"]
+    return out
 
 
 def estimate_summary(res, ctrl) -> dict:

@@ -17,12 +17,12 @@ import numpy as np
 
 from firmware_model.interface import Controller, Reference
 from firmware_model.params import DEFAULT, Params
-from hil.sim.metrics import tracking_metrics
+from hil.sim.metrics import error_metrics, heading_error, position_error, steady_window
 from hil.sim.plant import Plant
 from hil.sim.scenarios import Scenario
 from hil.sim.sensors import SensorSuite
 
-__all__ = ["Trace", "RunResult", "run"]
+__all__ = ["Trace", "RunResult", "run", "steady_window"]
 
 
 @dataclass
@@ -79,15 +79,6 @@ class RunResult:
         out["sim_time_s"] = float(self.trace.t[-1])
         out["wall_time_s"] = self.wall_time_s
         return out
-
-
-def steady_window(window: tuple[float, float], t_end: float) -> tuple[float, float]:
-    """The scenario's steady window cut to the run; a run shorter than the window's start
-    (a --duration override) is measured over its second half instead, and says so in
-    ``window_s``."""
-    if window[0] < t_end:
-        return window[0], min(window[1], t_end)
-    return 0.5 * t_end, t_end
 
 
 def run(scenario: Scenario, controller: Controller, seed: int = 0,
@@ -148,7 +139,7 @@ def run(scenario: Scenario, controller: Controller, seed: int = 0,
     trace = Trace(t, state, ref, ref_heading, meas, valid, counts, tau_cmd, tau_eff, eta,
                   slip, estimates)
     window = steady_window(scenario.window, float(t[-1]))
-    metrics = tracking_metrics(t, state, ref, ref_heading, window)
-    metrics["window_s"] = list(window)
+    metrics = error_metrics(t, position_error(state, ref), heading_error(state, ref_heading),
+                            window)
     return RunResult(scenario.name, controller.name, seed, trace, metrics,
                      time.perf_counter() - t_wall)
