@@ -19,8 +19,8 @@ from firmware_model.fixed.backends.numpy import BatchedProgram
 from firmware_model.params import DEFAULT, Params
 from firmware_model.programs.controller import site_label
 from hil.sim.batch_io import BatchedInputStage, BatchedReference, BatchedSensors, batched_eta
-from hil.sim.metrics import settling_time
-from hil.sim.runner import steady_window
+from hil.sim.metrics import error_metrics, heading_error_of, position_error_xy, steady_window
+from hil.sim.plant import BatchedPlant
 
 __all__ = ["BatchedProgram", "BatchedFixedController", "run_batch", "BatchResult"]
 
@@ -63,82 +63,6 @@ class BatchedFixedController:
         F = self.exe.F
         return [[site_label(n) for n in self.program.sites if F[n.site, j]]
                 for j in range(self.exe.size)]
-
-
-# -- the batched plant (bit-identical to hil.sim.plant.Plant) ------------------------------------
-class BatchedPlant:
-    def __init__(self, params: Params, x0: np.ndarray):
-        veh = params.vehicle
-        self.veh = veh
-        self.h = params.timing.plant_step
-        self.x = [np.array(x0[:, i], dtype=np.float64) for i in range(8)]
-        self.slip_den = veh.k_slip * 0.5 * veh.M * veh.g
-
-    def _slip(self, force):
-        th = force / self.slip_den
-        m = self.veh.slip_max
-        return np.maximum(-m, np.minimum(m, th))
-
-    def advance(self, tL, tR, n: int) -> None:
-        veh = self.veh
-        M, I, hB = veh.M, veh.I, veh.half_B
-        eps, F0 = veh.eps_friction, veh.rolling_force
-        L_over = veh.L / (2.0 * veh.gamma_t * veh.g)
-        half_L = 0.5 * veh.L
-        F_c = veh.gamma_t * M * veh.g
-        r = veh.r
-        inv_M, inv_I = 1.0 / M, 1.0 / I
-        F_dx = (tL + tR) * veh.force_per_torque
-        tau_d = (tR - tL) * veh.yaw_per_torque
-        thL = self._slip(tL * veh.force_per_torque)
-        thR = self._slip(tR * veh.force_per_torque)
-        kL = 1.0 / (r * (1.0 - thL))
-        kR = 1.0 / (r * (1.0 - thR))
-        cos, sin, sqrt, absf, where = np.cos, np.sin, np.sqrt, np.abs, np.where
-
-        def f(X, Y, th, vx, vy, w):
-            c = cos(th)
-            s = sin(th)
-            vL = vx - hB * w
-            vR = vx + hB * w
-            gL = F0 / (absf(vL) + eps)
-            gR = F0 / (absf(vR) + eps)
-            big = (vx >= eps) | (vx <= -eps)
-            vxs = where(big, vx, 1.0)
-            v = sqrt(vx * vx + vy * vy)
-            F_l = where(big, absf(w) * M * v * vy / vxs, 0.0)
-            D = L_over * w * vy * v / vxs
-            out = (D > half_L) | (D < -half_L)        # as hil.sim.plant: the side-slip bound
-            Dc = where(D > 0.0, half_L, -half_L)
-            D = where(out, Dc, D)
-            F_l = where(out & big, where((w > 0.0) == (Dc > 0.0), F_c, -F_c), F_l)
-            tau_s = where(big, F_l * D, 0.0)
-            dvx = inv_M * (F_dx - (gL * vL + gR * vR)) + vy * w
-            dvy = inv_M * (F_l - (gL + gR) * vy) - vx * w
-            dw = inv_I * (tau_d - hB * (gR * vR - gL * vL) - tau_s)
-            return (vx * c - vy * s, vx * s + vy * c, w, dvx, dvy, dw, vL * kL, vR * kR)
-
-        h = self.h
-        h2 = 0.5 * h
-        h6 = h / 6.0
-        X, Y, th, vx, vy, w, pL, pR = self.x
-        for _ in range(n):
-            a = f(X, Y, th, vx, vy, w)
-            b = f(X + h2 * a[0], Y + h2 * a[1], th + h2 * a[2], vx + h2 * a[3],
-                  vy + h2 * a[4], w + h2 * a[5])
-            c = f(X + h2 * b[0], Y + h2 * b[1], th + h2 * b[2], vx + h2 * b[3],
-                  vy + h2 * b[4], w + h2 * b[5])
-            d = f(X + h * c[0], Y + h * c[1], th + h * c[2], vx + h * c[3],
-                  vy + h * c[4], w + h * c[5])
-            X = X + h6 * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
-            Y = Y + h6 * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
-            th = th + h6 * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
-            vx = vx + h6 * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
-            vy = vy + h6 * (a[4] + 2.0 * (b[4] + c[4]) + d[4])
-            w = w + h6 * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
-            pL = pL + h6 * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
-            pR = pR + h6 * (a[7] + 2.0 * (b[7] + c[7]) + d[7])
-        self.x = [X, Y, th, vx, vy, w, pL, pR]
 
 
 class BatchResult:
@@ -184,14 +108,13 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
     eh = np.empty((N, B))
     state = np.empty((N, B, 8)) if record else None
     tau = np.empty((N, B, 2)) if record else None
-    two_pi = 2 * np.pi
     with np.errstate(all="ignore"):   # a diverging scenario goes NaN; the others are unharmed
         for k in range(N):
             X = plant.x
             values, valid = sensors.sample(k, X)
             xr, yr, hr = refs.at(k)
-            e[k] = np.hypot(X[0] - xr, X[1] - yr)
-            eh[k] = (X[2] - hr + np.pi) % two_pi - np.pi
+            e[k] = position_error_xy(X[0], X[1], xr, yr)
+            eh[k] = heading_error_of(X[2], hr)
             u = ctrl.step(values, valid, xr, yr)
             if record or observer is not None:
                 rows = np.stack(X, axis=1)
@@ -206,16 +129,5 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
             uR = np.where(uR > lim, lim, np.where(uR < -lim, -lim, uR))
             plant.advance(eta[k, :, 0] * uL, eta[k, :, 1] * uR, n_sub)
     t = np.arange(N) * T
-    metrics = []
-    for j, s in enumerate(scenarios):
-        w = steady_window(s.window, float(t[-1]))
-        m = (t >= w[0] - 1e-9) & (t <= w[1] + 1e-9)
-        ej = e[:, j]
-        metrics.append({
-            "max_pos_err_ss_m": float(np.max(ej[m])),
-            "rms_pos_err_ss_m": float(np.sqrt(np.mean(ej[m] ** 2))),
-            "max_heading_err_ss_rad": float(np.max(np.abs(eh[m, j]))),
-            "settling_time_s": settling_time(t, ej),
-            "max_pos_err_m": float(np.max(ej)),
-            "window_s": list(w)})
+    metrics = error_metrics(t, e, eh, [steady_window(s.window, float(t[-1])) for s in scenarios])
     return BatchResult(t, state, tau, e, eh, metrics, ctrl.saturated(), ctrl.saturations())
