@@ -5,18 +5,20 @@ from __future__ import annotations
 
 import json
 
-from firmware_model.fixed import cost as fixed_cost  # looked up at the call: tests replace it
-from firmware_model.fixed.targets import TARGETS, get_target
-from firmware_model.programs.registry import PROGRAMS, build_program
-from hil.cli import validation as V
 from hil.cli.common import print_table
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
+
+NAME = "budget"
+HELP = "operation counts, S7-1200 scan time and memory of a fixed-point controller program"
 
 
 def add_parser(sub):
-    b = sub.add_parser("budget", help="operation counts, S7-1200 scan time and memory of a "
-                       "fixed-point controller program")
+    from firmware_model.fixed.targets import TARGETS
+    from firmware_model.programs.registry import PROGRAMS
+    from hil.cli import validation as V
+
+    b = sub.add_parser(NAME, help=HELP)
     b.add_argument("--target", default="s7-1200", help=", ".join(TARGETS))
     b.add_argument("--controller", default="ftc", help=", ".join(PROGRAMS))
     b.add_argument("--period-ms", type=V.period_ms, default=None,
@@ -30,6 +32,10 @@ def add_parser(sub):
 def run(args) -> int:
     """``tmv-ftc budget``: per block, operation counts, time at 16 MHz and memory; exit 1
     when the program exceeds the target's share of the scan period or its memory budget."""
+    from firmware_model.fixed import cost as fixed_cost  # program_cost: tests replace it
+    from firmware_model.fixed.targets import get_target
+    from firmware_model.programs.registry import build_program
+
     target = get_target(args.target)  # UnknownTargetError, UnknownProgramError: exit 2
     prog = build_program(args.controller, target=target)
     cost = fixed_cost.program_cost(prog, target, args.period_ms)

@@ -8,7 +8,11 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
+
+NAME = "campaign"
+HELP = ("run a fault campaign: a fault file, or N random scenarios of an envelope; pass "
+        "rates, worst cases, plots")
 
 
 def add_parser(sub) -> None:
@@ -16,8 +20,7 @@ def add_parser(sub) -> None:
     from hil.campaign.run import EXECUTORS
     from hil.cli import validation as V
 
-    c = sub.add_parser("campaign", help="run a fault campaign: a fault file, or N random "
-                       "scenarios of an envelope; pass rates, worst cases, plots")
+    c = sub.add_parser(NAME, help=HELP)
     g = c.add_mutually_exclusive_group(required=True)
     g.add_argument("--faults", help="fault schedule file (.toml/.json), run on --scenario")
     g.add_argument("--random", type=V.count(1, V.MAX_CASES), metavar="N",

@@ -18,25 +18,24 @@ import json
 import sys
 from pathlib import Path
 
-from codegen.dialects import DIALECTS
 from firmware_model.errors import UsageError, UserError
-from firmware_model.fixed.targets import TARGETS
-from firmware_model.programs.registry import PROGRAMS
-from hil.report.outputs import check_output_dir, write_files
 
-__all__ = ["add_parser", "run", "TARGET_CHOICES"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
 
-#: The registries' names, not copies.
-TARGET_CHOICES = tuple(TARGETS)
-CONTROLLER_CHOICES = tuple(PROGRAMS)
+NAME = "codegen"
+HELP = "generate IEC 61131-3 / SCL / PLCopen XML Structured Text from the fixed-point program"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    c = subparsers.add_parser("codegen", help="generate IEC 61131-3 / SCL / PLCopen XML "
-                              "Structured Text from the fixed-point program")
+    # the registries' names, not copies
+    from codegen.dialects import DIALECTS
+    from firmware_model.fixed.targets import TARGETS
+    from firmware_model.programs.registry import PROGRAMS
+
+    c = subparsers.add_parser(NAME, help=HELP)
     c.add_argument("--dialect", required=True, help=", ".join(DIALECTS))
-    c.add_argument("--target", default="s7-1200", help=", ".join(TARGET_CHOICES))
-    c.add_argument("--controller", default="ftc", help=", ".join(CONTROLLER_CHOICES))
+    c.add_argument("--target", default="s7-1200", help=", ".join(TARGETS))
+    c.add_argument("--controller", default="ftc", help=", ".join(PROGRAMS))
     c.add_argument("--testbench", type=int, default=0, metavar="N",
                    help="add a replay test bench of N closed-loop E3 cycles (iec, scl)")
     c.add_argument("--out", required=True,
@@ -52,8 +51,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _target(name: str):
     """The registry's target and the program profile built for it (REAL or fixed point)."""
+    from firmware_model.fixed.targets import TARGETS
+
     if name not in TARGETS:
-        raise UsageError(f"unknown target {name!r}; expected one of {list(TARGET_CHOICES)!r}")
+        raise UsageError(f"unknown target {name!r}; expected one of {list(TARGETS)!r}")
     target = TARGETS[name]
     return target, ("real32" if target.real else "fixed")
 
@@ -82,18 +83,19 @@ def _warn_testbench_size(prog, target, n: int) -> None:
 
 def run(args) -> int:
     from codegen.conformance import check_files
-    from codegen.dialects import emit
+    from codegen.dialects import DIALECTS, emit
     from codegen.emitter import CodegenError, generator_version
     from codegen.testbench import record_vectors
-    from firmware_model.programs.registry import build_program
+    from firmware_model.programs.registry import PROGRAMS, build_program
+    from hil.report.outputs import check_output_dir, write_files
 
     try:
         if args.dialect not in DIALECTS:
             raise UsageError(f"unknown dialect {args.dialect!r}; expected one of "
                              f"{list(DIALECTS)!r}")
-        if args.controller not in CONTROLLER_CHOICES:
+        if args.controller not in PROGRAMS:
             raise UsageError(f"unknown controller {args.controller!r}; expected one of "
-                         f"{list(CONTROLLER_CHOICES)!r}")
+                             f"{list(PROGRAMS)!r}")
         target, mode = _target(args.target)
         check_output_dir(args.out, force=args.force)  # before any work
         n = int(args.testbench or 0)

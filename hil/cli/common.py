@@ -9,12 +9,8 @@ from __future__ import annotations
 import math
 import re
 
-from firmware_model.controllers import make_controller
 from firmware_model.errors import UsageError, UserError
-from firmware_model.params import DEFAULT
 from firmware_model.version import version
-from hil.sim.faults import FaultSchedule
-from hil.sim.scenarios import check_reference, resolve_scenario
 
 __all__ = ["UsageError", "UserError", "finite_json", "validate_run", "version", "print_table",
            "SIM_COLUMNS", "split_names", "progress_bar"]
@@ -28,13 +24,10 @@ def finite_json(obj, path: str = "", bad: list | None = None):
                 for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [finite_json(v, f"{path}[{i}]", bad) for i, v in enumerate(obj)]
-    try:
-        import numpy as np
+    import numpy as np  # lazy: this module serves tmv-ftc --help, which needs no numpy
 
-        if isinstance(obj, np.generic):
-            obj = obj.item()
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(obj, np.generic):
+        obj = obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
         if bad is not None:
             bad.append(path)
@@ -43,10 +36,17 @@ def finite_json(obj, path: str = "", bad: list | None = None):
 
 
 def validate_run(scenario_arg: str, controller: str, faults: str | None = None,
-                 duration: float | None = None, params=DEFAULT):
+                 duration: float | None = None, params=None):
     """The common validation of a run (simulate, hil): the scenario (a name or a file), its
     fault file, the controller, and the reference against the vehicle's envelope over the
-    run. Returns (scenario, controller object)."""
+    run (``params``: the vehicle, default the embedded one). Returns (scenario, controller
+    object)."""
+    from firmware_model.controllers import make_controller
+    from firmware_model.params import DEFAULT
+    from hil.sim.faults import FaultSchedule
+    from hil.sim.scenarios import check_reference, resolve_scenario
+
+    params = DEFAULT if params is None else params
     scenario = resolve_scenario(scenario_arg)
     if faults:
         scenario = scenario.with_faults(FaultSchedule.load(faults))

@@ -16,13 +16,15 @@ from __future__ import annotations
 import argparse
 import json
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
+
+NAME = "demo"
+HELP = ("the whole chain: gains, ST generation and verification, S7-1200 budget, E3 over the "
+        "CAN bus with ftc-fixed/pid/smc, and a report")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    d = subparsers.add_parser(
-        "demo", help="the whole chain: gains, ST generation and verification, S7-1200 "
-        "budget, E3 over the CAN bus with ftc-fixed/pid/smc, and a report")
+    d = subparsers.add_parser(NAME, help=HELP)
     from hil.cli import validation as V
     from hil.sim.scenarios import SCENARIOS
 

@@ -16,10 +16,12 @@ from __future__ import annotations
 import json
 
 from hil.cli.common import SIM_COLUMNS, UsageError, print_table
-from hil.cli.nodes import add_arguments as add_node_arguments
 
-__all__ = ["add_parser", "run", "check_inputs", "probe_interface", "EXIT_SAFE_STATE",
-           "EXIT_STATUS"]
+__all__ = ["NAME", "HELP", "add_parser", "run", "check_inputs", "probe_interface",
+           "EXIT_SAFE_STATE", "EXIT_STATUS"]
+
+NAME = "hil"
+HELP = "run one scenario over a CAN bus (HIL harness)"
 
 #: exit status of a run that did not end as ``--expect`` says (by default: in the safe state)
 EXIT_SAFE_STATE = 3
@@ -32,16 +34,15 @@ SAFE_MODES = ("SAFE_STOP", "SAFE_STOPPED")
 def add_parser(subparsers):
     from firmware_model.controllers import CONTROLLERS
     from hil.can.st_controller import ST_CONTROLLERS
+    from hil.cli import validation as V
+    from hil.cli.nodes import add_arguments as add_node_arguments
     from hil.sim.scenarios import SCENARIOS
 
-    h = subparsers.add_parser("hil", help="run one scenario over a CAN bus (HIL harness)",
-                              epilog=EXIT_STATUS)
+    h = subparsers.add_parser(NAME, help=HELP, epilog=EXIT_STATUS)
     h.add_argument("--scenario", default="E3",
                    help=f"one of {', '.join(SCENARIOS)} or a scenario .toml/.json file")
     h.add_argument("--controller", default="ftc-fixed",
                    help="one of: " + ", ".join((*CONTROLLERS, *ST_CONTROLLERS)))
-    from hil.cli import validation as V
-
     h.add_argument("--seed", type=V.seed, default=0, help="0 .. 2**32-1")
     h.add_argument("--duration", type=V.duration, default=None,
                    help=f"override [s], > 0 and <= {V.MAX_DURATION_S:g}")

@@ -6,18 +6,21 @@ from __future__ import annotations
 import json
 import math
 
-from firmware_model.controllers import BASE_CONTROLLERS, CONTROLLERS
-from hil.cli import validation as V
 from hil.cli.common import UsageError, print_table, progress_bar, split_names
-from hil.report.outputs import check_output_dir
-from hil.sim.scenarios import SCENARIOS
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
+
+NAME = "reproduce"
+HELP = ("run the paper's experiments for every controller and seed; write a results table "
+        "and figures")
 
 
 def add_parser(sub):
-    r = sub.add_parser("reproduce", help="run the paper's experiments for every controller "
-                       "and seed; write a results table and figures")
+    from firmware_model.controllers import BASE_CONTROLLERS
+    from hil.cli import validation as V
+    from hil.sim.scenarios import SCENARIOS
+
+    r = sub.add_parser(NAME, help=HELP)
     r.add_argument("--scenarios", default=",".join(SCENARIOS))
     r.add_argument("--controllers", default=",".join(BASE_CONTROLLERS))
     r.add_argument("--seeds", type=V.count(1, V.MAX_SEEDS), default=5,
@@ -31,7 +34,10 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from firmware_model.controllers import CONTROLLERS
+    from hil.report.outputs import check_output_dir
     from hil.report.reproduce import reproduce  # lazy: the process pool and matplotlib
+    from hil.sim.scenarios import SCENARIOS
 
     scenarios = split_names(args.scenarios, SCENARIOS, "scenario")
     controllers = split_names(args.controllers, CONTROLLERS, "controller")

@@ -5,18 +5,20 @@ from __future__ import annotations
 import json
 import sys
 
-from firmware_model.controllers import CONTROLLERS
-from hil.cli import validation as V
 from hil.cli.common import SIM_COLUMNS, finite_json, print_table, validate_run
-from hil.sim import runner
-from hil.sim.metrics import estimate_summary
-from hil.sim.scenarios import SCENARIOS
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
+
+NAME = "simulate"
+HELP = "run one scenario in the direct (busless) closed loop"
 
 
 def add_parser(sub):
-    s = sub.add_parser("simulate", help="run one scenario in the direct (busless) closed loop")
+    from firmware_model.controllers import CONTROLLERS
+    from hil.cli import validation as V
+    from hil.sim.scenarios import SCENARIOS
+
+    s = sub.add_parser(NAME, help=HELP)
     s.add_argument("--scenario", default="E1",
                    help=f"one of {', '.join(SCENARIOS)} or a scenario .toml/.json file")
     s.add_argument("--controller", default="pid", help="one of: " + ", ".join(CONTROLLERS))
@@ -35,6 +37,9 @@ def add_parser(sub):
 
 
 def run(args) -> int:
+    from hil.sim import runner  # runner.run: looked up at the call (tests replace it)
+    from hil.sim.metrics import estimate_summary
+
     scenario, ctrl = validate_run(args.scenario, args.controller, args.faults, args.duration)
     res = runner.run(scenario, ctrl, seed=args.seed, duration=args.duration)
     summary = res.summary()

@@ -6,13 +6,17 @@ import json
 from pathlib import Path
 
 from firmware_model.errors import UserError
-from hil.cli import validation as V
 
-__all__ = ["add_parser", "run"]
+__all__ = ["NAME", "HELP", "add_parser", "run"]
+
+NAME = "synthesize"
+HELP = "solve the observer LMIs and write the gain file"
 
 
 def add_parser(sub):
-    y = sub.add_parser("synthesize", help="solve the observer LMIs and write the gain file")
+    from hil.cli import validation as V
+
+    y = sub.add_parser(NAME, help=HELP)
     y.add_argument("--out", type=V.output_file(".json", option="--out"), default=None,
                    help="gain file to write (without it: the committed one, with --write)")
     y.add_argument("--write", action="store_true",
@@ -27,6 +31,7 @@ def run(args) -> int:
     before the synthesis), prints a short table or the JSON report. An infeasible LMI or a
     file that cannot be written is bad input (exit 2)."""
     from firmware_model import gains  # lazy: cvxpy and Clarabel
+    from hil.cli import validation as V
 
     if args.out is None:
         V.check_committed(V.committed_data_files()[0], args.write, "synthesize")
