@@ -227,3 +227,13 @@ class BatchedPlant(Plant):
     def __init__(self, params: Params, x0: np.ndarray):
         super().__init__(params)
         self.x = [np.array(x0[:, i], dtype=np.float64) for i in range(N_STATE)]
+
+    def step_command(self, tau_L, tau_R, eta_L, eta_R, n: int):
+        """:meth:`Plant.step_command` over arrays (B,): NaN -> 0, within +-tau_max, times eta."""
+        lim = self.veh.tau_max
+        eff = []
+        for c, e in ((tau_L, eta_L), (tau_R, eta_R)):
+            c = np.where(np.isnan(c), 0.0, c)
+            eff.append(e * np.where(c > lim, lim, np.where(c < -lim, -lim, c)))
+        self.advance(eff[0], eff[1], n)
+        return tuple(eff)

@@ -18,7 +18,7 @@ import numpy as np
 from firmware_model.interface import Controller, Reference
 from firmware_model.params import DEFAULT, Params
 from hil.sim.metrics import error_metrics, heading_error, position_error, steady_window
-from hil.sim.plant import Plant
+from hil.sim.plants import make_plant
 from hil.sim.scenarios import Scenario
 from hil.sim.sensors import SensorSuite
 
@@ -82,15 +82,17 @@ class RunResult:
 
 
 def run(scenario: Scenario, controller: Controller, seed: int = 0,
-        params: Params = DEFAULT, duration: float | None = None, progress=None) -> RunResult:
-    """Close the loop for one scenario; returns the trace and the MODEL.md §6 metrics."""
+        params: Params = DEFAULT, duration: float | None = None, progress=None,
+        plant: str = "paper") -> RunResult:
+    """Close the loop for one scenario against ``plant`` (``hil.sim.plants``: "paper", the
+    design model, or "truth"); returns the trace and the MODEL.md §6 metrics."""
     t_wall = time.perf_counter()
     T = params.timing.controller_period
     n_sub = params.timing.substeps
     duration = scenario.duration if duration is None else duration
     N = int(round(duration / T)) + 1
     faults = scenario.faults_for(controller.name)
-    plant = Plant(params, (*scenario.initial_pose, 0.0, 0.0, 0.0))
+    plant = make_plant(plant, params, (*scenario.initial_pose, 0.0, 0.0, 0.0))
     sensors = SensorSuite(params, faults, scenario.channel_scales(params), seed)
     traj = scenario.trajectory
     controller.reset()
