@@ -17,12 +17,12 @@ import numpy as np
 
 from firmware_model.interface import Controller, Reference
 from firmware_model.params import DEFAULT, Params
-from hil.sim.metrics import tracking_metrics
-from hil.sim.plant import Plant
+from hil.sim.metrics import error_metrics, heading_error, position_error, steady_window
+from hil.sim.plants import make_plant
 from hil.sim.scenarios import Scenario
 from hil.sim.sensors import SensorSuite
 
-__all__ = ["Trace", "RunResult", "run"]
+__all__ = ["Trace", "RunResult", "run", "steady_window"]
 
 
 @dataclass
@@ -81,25 +81,18 @@ class RunResult:
         return out
 
 
-def steady_window(window: tuple[float, float], t_end: float) -> tuple[float, float]:
-    """The scenario's steady window cut to the run; a run shorter than the window's start
-    (a --duration override) is measured over its second half instead, and says so in
-    ``window_s``."""
-    if window[0] < t_end:
-        return window[0], min(window[1], t_end)
-    return 0.5 * t_end, t_end
-
-
 def run(scenario: Scenario, controller: Controller, seed: int = 0,
-        params: Params = DEFAULT, duration: float | None = None, progress=None) -> RunResult:
-    """Close the loop for one scenario; returns the trace and the MODEL.md §6 metrics."""
+        params: Params = DEFAULT, duration: float | None = None, progress=None,
+        plant: str = "paper") -> RunResult:
+    """Close the loop for one scenario against ``plant`` (``hil.sim.plants``: "paper", the
+    design model, or "truth"); returns the trace and the MODEL.md §6 metrics."""
     t_wall = time.perf_counter()
     T = params.timing.controller_period
     n_sub = params.timing.substeps
     duration = scenario.duration if duration is None else duration
     N = int(round(duration / T)) + 1
     faults = scenario.faults_for(controller.name)
-    plant = Plant(params, (*scenario.initial_pose, 0.0, 0.0, 0.0))
+    plant = make_plant(plant, params, (*scenario.initial_pose, 0.0, 0.0, 0.0))
     sensors = SensorSuite(params, faults, scenario.channel_scales(params), seed)
     traj = scenario.trajectory
     controller.reset()
@@ -148,7 +141,7 @@ def run(scenario: Scenario, controller: Controller, seed: int = 0,
     trace = Trace(t, state, ref, ref_heading, meas, valid, counts, tau_cmd, tau_eff, eta,
                   slip, estimates)
     window = steady_window(scenario.window, float(t[-1]))
-    metrics = tracking_metrics(t, state, ref, ref_heading, window)
-    metrics["window_s"] = list(window)
+    metrics = error_metrics(t, position_error(state, ref), heading_error(state, ref_heading),
+                            window)
     return RunResult(scenario.name, controller.name, seed, trace, metrics,
                      time.perf_counter() - t_wall)
