@@ -69,30 +69,40 @@ def test_slice_k_is_refreshed_on_the_kth_call_and_the_rest_hold(gs):
 
 def test_the_program_refreshes_the_same_slices_as_the_reference():
     """E1 for 20 s with the program in ideal mode (float64, exact constants): a reference
-    ``SlicedGainSchedule`` fed the program's own (v_x, omega) estimate at the start of each
-    scan the observer runs ends on the same slot with the same held gains (to rounding)."""
+    ``SlicedGainSchedule`` in the multi-rate slot of the GainSchedule block
+    (``RatedGainSchedule``, every 4th scan) fed the program's own (v_x, omega) estimate at the
+    start of each scan the observer runs ends on the same slot with the same held gains (to
+    rounding)."""
+    from firmware_model.gain_schedule import RatedGainSchedule
+    from firmware_model.reference.ftc import RATES
+
     ctrl = make_fixed_controller("ftc", mode="ideal")
     exe = ctrl.exe
-    sched = SlicedGainSchedule(load_gains(), 5)
+    inner = SlicedGainSchedule(load_gains(), 5)
+    sched = RatedGainSchedule(inner, *RATES["GainSchedule"])
     step = exe.step
+    scans = [0]
 
     def traced(inputs):
+        sched.tick = scans[0]
+        scans[0] += 1
         if exe.state_real("started"):
             sched(exe.state_real("x_hat_3"), exe.state_real("x_hat_5"))
         return step(inputs)
 
     exe.step = traced
     run(get_scenario("E1"), ctrl, seed=0, duration=20.0)
-    assert sched.k > 1900
-    assert exe.state_real("sched_slot") == sched.slot
-    gs = sched.gainset
+    assert inner.k > 1900 // RATES["GainSchedule"][0]
+    assert exe.state_real("sched_slot") == inner.slot
+    gs = inner.gainset
     for t, r, c in scheduled_entries(gs):
         peak = entry_peak(gs, (t, r, c))
         got = exe.state_real(f"g_{t.replace('_', '')}_{r}_{c}")
-        assert got == pytest.approx(sched.current[t][r, c], abs=1e-12 + 1e-9 * peak)
+        assert got == pytest.approx(inner.current[t][r, c], abs=1e-12 + 1e-9 * peak)
     # and the float controller runs the same schedule
     f = make_controller("ftc")
-    assert isinstance(f.obs.gain, SlicedGainSchedule) and f.obs.gain.n == 5
+    assert isinstance(f.obs.gain, RatedGainSchedule) and f.obs.gain.inner.n == 5
+    assert (f.obs.gain.period, f.obs.gain.phase) == RATES["GainSchedule"]
 
 
 @pytest.mark.parametrize("slices", [1, 5])
