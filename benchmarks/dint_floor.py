@@ -15,6 +15,11 @@ removes while every signal keeps more than 16 significant bits:
 The floor is that sum times the word time. It is what the DINT program would cost with every
 other fixed-point overhead (alignment of add operands, saturation sites, casts) gone; the
 measured DINT figure (``tmv-ftc budget --target s7-1200``) is printed next to it.
+
+It is the floor of a *single-rate* build, every block on every scan: the REAL counts are summed
+over all blocks, and the measured figure it is compared with is ``all_blocks_us`` (every block
+once). The multi-rate program (docs/firmware.md, "The multi-rate program") runs the slow
+blocks in slots of a 40 ms frame, so its worst scan (``dint_worst_scan_us``) is below it.
 """
 
 from __future__ import annotations
@@ -53,8 +58,10 @@ def dint_floor(controller: str = "ftc") -> dict:
         "floor_word_instructions": words,
         "floor_us": round(floor_us, 1),
         "floor_share_of_10ms": round(floor_us / period_us, 4),
-        "dint_measured_us": round(dc.total_us, 1),
-        "dint_measured_share": round(dc.share, 4),
+        "dint_measured_us": round(dc.all_blocks_us, 1),
+        "dint_measured_share": round(dc.all_blocks_us / period_us, 4),
+        "dint_worst_scan_us": round(dc.total_us, 1),
+        "dint_worst_scan_share": round(dc.share, 4),
         "max_share": S7_1200.max_share,
     }
 
@@ -77,8 +84,10 @@ def main(argv=None) -> int:
     print(f"  DINT floor: {r['floor_word_instructions']} word instructions = "
           f"{r['floor_us']:.0f} us = {100 * r['floor_share_of_10ms']:.1f} % of 10 ms "
           f"(budget {100 * r['max_share']:.0f} %)")
-    print(f"  DINT measured (tmv-ftc budget --target s7-1200): {r['dint_measured_us']:.0f} us "
-          f"= {100 * r['dint_measured_share']:.1f} %")
+    print(f"  DINT measured, every block once (all_blocks_us of tmv-ftc budget --target "
+          f"s7-1200): {r['dint_measured_us']:.0f} us = {100 * r['dint_measured_share']:.1f} %")
+    print(f"  DINT multi-rate worst scan: {r['dint_worst_scan_us']:.0f} us = "
+          f"{100 * r['dint_worst_scan_share']:.1f} %")
     return 0
 
 
