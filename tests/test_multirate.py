@@ -151,13 +151,25 @@ def test_backends_agree_bit_for_bit_over_several_frames(prog):
             [bool(f) for f in cpr.F[:len(exe.F)]]
 
 
-def test_a_batch_out_of_phase_is_refused(prog):
-    batch = BatchedProgram(prog, 2)
+def test_a_batch_runs_each_instance_in_its_own_slot(prog):
+    """The numpy batch: instances whose rated blocks run on different scans (an enable that
+    differs, a slot counter that is ahead) compute what each would compute alone."""
+    B = 3
+    batch = BatchedProgram(prog, B)
+    exes = [compile_program(prog) for _ in range(B)]
     slot = next(s for s in prog.states if s.name == "slot_40ms")
-    batch.step([[0, 0], [1, 1]])          # scan 0: Slow runs on neither (slot 0)
     batch.S[slot.index][1] = 2            # instance 1 two scans ahead
-    with pytest.raises(ValueError, match="different slots of a multi-rate program"):
-        batch.step([[0, 0], [1, 1]])      # slot 1 on instance 0, 3 on instance 1
+    exes[1].S[slot.index] = 2
+    rnd = random.Random(7)
+    for k in range(60):
+        rows = [[rnd.randint(-655360, 655360), (k + b) % 3 != 0] for b in range(B)]
+        out = batch.step([[r[0] for r in rows], [int(r[1]) for r in rows]])
+        for b in range(B):
+            want = exes[b].step([rows[b][0], int(rows[b][1])])
+            assert [int(o[b]) for o in out] == list(want), (k, b)
+            assert [bool(f) for f in batch.F[:, b]] == [bool(f) for f in exes[b].F]
+            assert [int(batch.S[i][b]) for i in range(prog.storage_size)] == \
+                [int(v) for v in exes[b].S[:prog.storage_size]]
 
 
 def test_generated_st_shows_the_slots_and_replays_bit_for_bit(prog):

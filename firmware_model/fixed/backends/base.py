@@ -225,13 +225,17 @@ class Backend(OpVisitor):
     def end_slot(self, b) -> None:
         """The end of a rated block's slot: its states' commits and its holds stored."""
         for st in b.states:
-            self.store(f"S[{st.index}]", self.commit_value(self.ref(st.next)))
+            self.slot_store(f"S[{st.index}]", self.ref(st.next), b)
         for h in b.holds:
-            self.store(f"S[{h.index}]", self.commit_value(self.names[h.node.id]))
+            self.slot_store(f"S[{h.index}]", self.names[h.node.id], b, hold=True)
         self.level -= 1
         self.close_slot(b)
         # a scaling first computed inside the slot does not exist outside it
         self.done = self._outer_done
+
+    def slot_store(self, target: str, expr: str, b, hold: bool = False) -> None:
+        """A commit at the end of a rated block's slot (a state's next value, or a hold)."""
+        self.store(target, self.commit_value(expr))
 
     def open_slot(self, cond: str, b) -> None:
         """The head of the conditional statement of a rated block (Python's ``if``)."""

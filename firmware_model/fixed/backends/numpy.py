@@ -73,14 +73,34 @@ class NumpyBackend(PythonText):
         tq = self.temp(f"_abs({tx}) // _abs({ty})")
         return f"_where(({tx} ^ {ty}) >= 0, {tq}, -{tq})"
 
+    #: the run flag (a bool array) of the rated block being written, or None
+    slot_run: str | None = None
+
     def open_slot(self, cond: str, b) -> None:
-        """A rated block runs on one slot for the whole batch: its instances step in
-        lockstep from one reset (``_slot`` refuses a batch whose instances disagree)."""
-        self.emit(f"if _slot({cond}):  # block {b.name}: every {b.period} scans, slot "
+        """A rated block is written for the whole batch when it runs on any instance (its
+        run flag is per instance: the enable of its section differs between them); its
+        commits, holds and overflow latches then apply where it runs only (``slot_store``,
+        ``saturate``). Computing it on the other instances is safe: every intermediate is
+        inside the analysed ranges whatever the states and inputs are."""
+        self.slot_run = cond
+        self.emit(f"if _any({cond}):  # block {b.name}: every {b.period} scans, slot "
                   f"{b.phase}")
 
+    def close_slot(self, b) -> None:
+        self.slot_run = None
+
+    def slot_store(self, target: str, expr: str, b, hold: bool = False) -> None:
+        run = self.ref(b.run)
+        if hold:   # the readers after the block see the held value where it did not run
+            self.emit(f"{expr} = _where({run}, {expr}, {target})")
+            self.store(target, self.commit_value(expr))
+        else:
+            self.store(target, self.commit_value(f"_where({run}, {expr}, {target})"))
+
     def saturate(self, v: str, lo: str, hi: str, site: int | None) -> None:
-        if site is not None:
+        if site is not None and self.slot_run is not None:
+            self.emit(f"F[{site}] |= (({v} > {hi}) | ({v} < {lo})) & {self.slot_run}")
+        elif site is not None:
             self.emit(f"F[{site}] |= ({v} > {hi}) | ({v} < {lo})")
         self.emit(f"{v} = _min(_max({v}, {lo}), {hi})")
 
@@ -88,17 +108,6 @@ class NumpyBackend(PythonText):
 def numpy_source(prog: Program) -> str:
     """The Python source of the batched step function (what ``BatchedProgram`` execs)."""
     return NumpyBackend(prog).source()
-
-
-def _slot(run) -> bool:
-    """Whether a rated block runs on this scan, for every instance of a batch (they share
-    the slot counters: one reset, then lockstep)."""
-    if run.all():
-        return True
-    if not run.any():
-        return False
-    raise ValueError("the instances of a batch are in different slots of a multi-rate "
-                     "program; reset them together")
 
 
 def isqrt(x):
@@ -131,7 +140,7 @@ class BatchedProgram:
             "_TRUE": np.True_, "_FALSE": np.False_, "_abs": np.abs,
             "_where": np.where, "_min": np.minimum, "_max": np.maximum, "_and": np.logical_and,
             "_or": np.logical_or, "_not": np.logical_not, "_asarr": np.asarray,
-            "_isqrt": isqrt, "_slot": _slot, "_bc": lambda x, _B=B: np.broadcast_to(x, (_B,)).copy()
+            "_isqrt": isqrt, "_any": np.any, "_bc": lambda x, _B=B: np.broadcast_to(x, (_B,)).copy()
             if np.ndim(x) == 0 or np.shape(x)[0] != _B else x,
         }
         for tab in prog.tables:
