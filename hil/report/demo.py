@@ -561,7 +561,11 @@ def _budget_figure(budget: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    blocks = budget["blocks"]
+    # a multi-rate program: the worst scan of its frame, the blocks that run on it
+    # (docs/firmware.md, "The multi-rate program": share_of_period is that scan's share)
+    worst = (budget.get("worst_tick") or {}).get("tick", 0)
+    blocks = [b for b in budget["blocks"]
+              if worst % b.get("period_scans", 1) == b.get("phase", 0)]
     limit = 100 * budget["max_share"]
     total = 100 * budget["share_of_period"]
     real = budget.get("real_share_of_period")
@@ -591,7 +595,9 @@ def _budget_figure(budget: dict, path: Path) -> Path:
     ax.set(xlabel=f"share of the {budget['period_ms']:g} ms scan period [%]")
     ax.set_title(f"S7-1200 scan time of the program: {total:.1f} % of {budget['period_ms']:g} ms "
                  f"({'within' if total <= limit else 'over'} the {limit:.0f} % limit); "
-                 "one segment per block", fontsize=10, pad=18)
+                 + (f"worst scan {worst} of the {budget['hyperperiod_scans']}-scan frame, "
+                    if budget.get("hyperperiod_scans", 1) > 1 else "")
+                 + "one segment per block", fontsize=10, pad=18)
     ax.grid(True, axis="x", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
               ncol=1 if len(blocks) <= 12 else 2)
@@ -653,11 +659,14 @@ def report_tables(res: DemoResult) -> dict[str, tuple[list[str], list[list[str]]
     rows = []
     for blk in b.get("blocks", []):
         ins = blk["instructions"]
-        rows.append([blk["name"], str(sum(blk["ops"].values())), str(ins.get("word", 0)),
+        name = blk["name"] if blk.get("period_scans", 1) == 1 else \
+            f"{blk['name']} ({blk['period_ms']:g} ms, slot {blk['phase']})"
+        rows.append([name, str(sum(blk["ops"].values())), str(ins.get("word", 0)),
                      str(ins.get("real", 0)), str(ins.get("bit", 0)), f"{blk['time_us']:.1f}",
                      f"{100 * blk['share_of_period']:.1f} %", str(blk["state_bytes"])])
     if b:
-        rows.append(["total", "-", "-", "-", "-", f"{b['total_us']:.1f}",
+        rows.append(["worst scan" if b.get("hyperperiod_scans", 1) > 1 else "total",
+                     "-", "-", "-", "-", f"{b['total_us']:.1f}",
                      f"{100 * b['share_of_period']:.1f} %", str(b["state_bytes"])])
     t["budget"] = (["block", "IR ops", "word ins", "real ins", "bit ins", "time [us]", "of scan",
                     "state [B]"], rows)
