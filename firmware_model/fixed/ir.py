@@ -58,13 +58,13 @@ The program runs once per base period (the scan, 10 ms). A block may declare a `
 (an integer number of scans, P >= 1) and a ``phase`` k (0 <= k < P): it *runs* on the scans
 where ``slot_P = k``, ``slot_P`` being a program-level state that counts the scans since reset
 modulo P (0 on the first scan; one such counter per distinct P, its next value
-``SEL(slot_P >= P - 1, slot_P + 1, 0)``, ordinary IR nodes). The block's ``run`` is the BOOL
-node ``slot_P = k`` (top level, before the block). On a scan where the block does not run:
+``LIMIT(0, SEL(slot_P >= P - 1, slot_P + 1, 0), P - 1)``, ordinary IR nodes). The block's
+``run`` is the BOOL node ``slot_P = k`` (top level, before the block); a rated block opened
+inside an enabled section (``ProgramBuilder.enabled``) runs in its slot only while the enable
+is TRUE: its ``run`` is ``slot_P = k AND enable``. On a scan where ``run`` is FALSE:
 
 * none of its nodes is evaluated, so its saturation sites cannot latch;
 * its own states keep their values (their commit is part of the block);
-* a rated block opened inside an enabled section (``ProgramBuilder.enabled``) runs in its
-  slot only while the enable is TRUE (``run`` is ``slot_P = k AND enable``);
 * every value of the block read outside it (by another block, the top level, the next value
   of a state of another owner, an output) is its *hold*: the value it had when the block
   last ran, or, before the block first runs, ``init``: the value the program declared
