@@ -52,13 +52,22 @@ def _golden_files():
     files.update(emit(shared, "iec", vectors=vec, version="golden"))
     files.update(emit(shared, "scl", vectors=vec, version="golden"))
     files.update(emit(shared, "plcopen", version="golden"))
+    # a multi-rate program (issue 20): the slots as IF around the FB calls, held outputs
+    from test_multirate import rated_program
+
+    rated = rated_program()
+    vec = record_vectors(rated, [[(i * 53 % 1300 - 650) * 1000, int(i % 7 != 3)]
+                                 for i in range(45)])
+    files.update(emit(rated, "iec", vectors=vec, version="golden"))
+    files.update(emit(rated, "scl", vectors=vec, version="golden"))
     return files
 
 
 def test_golden_files_are_byte_identical():
     files = _golden_files()
     assert set(files) == {"tiny.st", "tiny.scl", "TB_tiny.scl", "tiny.xml", "real_tiny.st",
-                          "shared.st", "shared.scl", "TB_shared.scl", "shared.xml"}
+                          "shared.st", "shared.scl", "TB_shared.scl", "shared.xml",
+                          "mr.st", "mr.scl", "TB_mr.scl"}
     for name, text in files.items():
         path = GOLDEN / name
         if REGEN:

@@ -184,6 +184,11 @@ def test_generated_st_shows_the_slots_and_replays_bit_for_bit(prog):
     pair = _Pair(prog)
     for row in _rows(prog, random.Random(3), 120):   # 6 hyperperiods
         pair.check(row)
+    from codegen.conformance import check
+
+    assert check(iec, "iec") == []
+    for name, text in emit_scl(prog, version="t").items():
+        assert check(text, "scl") == [], name
 
 
 def test_budget_is_the_worst_scan(prog):
