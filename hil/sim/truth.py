@@ -126,7 +126,7 @@ class TruthParams:
     #: Regularisation of the lateral and yaw friction signs [m/s], [rad/s] (RK4 at 1 ms: the
     #: friction stiffness stays below 2.78 / h).
     eps_lateral: float = 0.01
-    eps_yaw: float = 0.01
+    eps_yaw: float = 0.002
     #: Motor: rated power per motor [W], no-load wheel speed [rad/s], torque lag [s],
     #: drivetrain inertia at the wheel per side [kg m^2] (rotor 2e-4 kg m^2 x gear 10^2).
     P_max: float = 1000.0
