@@ -1,5 +1,6 @@
-"""hil.sim.batch_io: the vectorised sensors, input stage, references and eta are bit-identical to
-the scalar SensorSuite / InputStage / Trajectory.pva / FaultSchedule.eta."""
+"""The batched sensors (with the batched fault injector), input stage, references and eta are
+bit-identical to the scalar SensorSuite / SensorFaultInjector / InputStage / Trajectory.pva /
+FaultSchedule.eta beside which they are defined."""
 
 import dataclasses
 import math
@@ -9,26 +10,21 @@ import pytest
 
 from firmware_model.interface import Measurement, Reference, wrap_angle
 from firmware_model.params import DEFAULT
-from firmware_model.programs.process_image import InputStage
+from firmware_model.programs.process_image import BatchedInputStage, InputStage
 from hil.campaign.cases import random_cases
-from hil.sim.batch_io import (
-    KIND_RANK,
-    BatchedInputStage,
-    BatchedReference,
-    BatchedSensors,
-    batched_eta,
-    wrap_angle_np,
-)
 from hil.sim.faults import (
+    KIND_RANK,
     SENSOR_KINDS,
     ActuatorFault,
     FaultSchedule,
     SensorFault,
     SensorFaultInjector,
+    apply_order,
+    batched_eta,
 )
 from hil.sim.scenarios import get_scenario
-from hil.sim.sensors import SensorSuite
-from hil.sim.trajectories import Circle, FigureEight, Line, Waypoints
+from hil.sim.sensors import BatchedSensors, SensorSuite
+from hil.sim.trajectories import BatchedReference, Circle, FigureEight, Line, Waypoints
 
 T = DEFAULT.timing.controller_period
 N = 300  # steps of the sensor comparisons (3 s)
@@ -210,16 +206,14 @@ def test_wrap_and_round_match_python():
     x = np.concatenate([rng.uniform(-1e4, 1e4, 20000), rng.normal(0.0, 4.0, 20000),
                         [0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -3 * math.pi, 1e-300,
                          -1e-300, 5e-324]])
-    assert_same_bits(wrap_angle_np(x), [wrap_angle(v) for v in x.tolist()], "wrap")
+    assert_same_bits(wrap_angle(x), [wrap_angle(v) for v in x.tolist()], "wrap")
     y = np.concatenate([x, np.arange(-50, 50) + 0.5, [-0.3, -0.5, 2.5, 1e17]])
     assert_same_bits((np.rint(y) + 0.0) * 1e-3, [round(v) * 1e-3 for v in y.tolist()], "round")
 
 
 def test_kind_order_is_the_injectors(cases):
-    from hil.sim.batch_io import _injector_order
-
     for s, sc, _, _ in cases:
-        assert _injector_order(s) == SensorFaultInjector(s, sc, None)._order
+        assert apply_order(s.sensor) == SensorFaultInjector(s, sc, None)._order
     # one table: every kind has a rank, in the order docs/faults.md gives
     from hil.sim import faults
 

@@ -26,6 +26,8 @@ integers: a NaN or infinite value cannot be an integer and is rejected (the chan
 reported not valid this scan and counted); a value beyond the declared range is clamped and
 counted. Inside the program every input is a saturation site as well (an out-of-range DINT
 written into the process image by other code is clamped and latches the overflow flag).
+``BatchedInputStage`` is the same stage for B controller instances over numpy arrays, the same
+bits (``rint`` is round-half-even like Python's ``round``; ``tests/test_batch_io.py``).
 """
 
 from __future__ import annotations
@@ -33,9 +35,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from firmware_model.fixed.dsl import ProgramBuilder, Sig, select
 
-__all__ = ["INPUTS", "InputSpec", "declare_inputs", "ProcessInputs", "InputStage", "latch"]
+__all__ = ["INPUTS", "InputSpec", "declare_inputs", "ProcessInputs", "InputStage",
+           "BatchedInputStage", "latch"]
 
 POS_Q = 20
 THETA_Q = 28
@@ -136,3 +141,48 @@ class InputStage:
         for k in range(5):
             buf[n + k] = 1 if valid[k] else 0
         return buf
+
+
+class BatchedInputStage:
+    """``InputStage`` for ``size`` instances: ``image(values, valid, ref_x, ref_y)`` -> int64
+    (12, size) in ``prog.inputs`` order (GNSS_X, GNSS_Y, GNSS_THETA, ENC_L, ENC_R, REF_X,
+    REF_Y, VALID_X ... VALID_R), the stacked lists of ``InputStage.image(meas, ref)``: the
+    same rejection (NaN/inf: counted in ``rejected``, the raw value holds its last good one,
+    channels k < 5 reported not valid), clamping (counted in ``clamped``) and
+    raw = round(value * 2**q), from the same ``INPUTS`` table.
+    """
+
+    def __init__(self, speed_per_count: float, size: int):
+        self.k = speed_per_count
+        self.size = int(size)
+        n = len(INPUTS)
+        self._lo = np.array([float(s.lo) for s in INPUTS])[:, None]
+        self._hi = np.array([float(s.hi) for s in INPUTS])[:, None]
+        self._scale = np.array([2.0**s.q for s in INPUTS])[:, None]
+        self._n = n
+        self._nv = len(VALID)
+        self.reset()
+
+    def reset(self) -> None:
+        self.rejected = np.zeros(self.size, dtype=np.int64)
+        self.clamped = np.zeros(self.size, dtype=np.int64)
+        self._buf = np.zeros((self._n + self._nv, self.size), dtype=np.int64)
+
+    def image(self, values, valid, ref_x, ref_y) -> np.ndarray:
+        """The process images of one scan (a new array)."""
+        n = self._n
+        vals = np.empty((n, self.size))
+        vals[0:5] = values
+        vals[5] = ref_x
+        vals[6] = ref_y
+        fin = np.isfinite(vals)
+        self.rejected += n - fin.sum(axis=0)
+        v = np.where(fin, vals, 0.0)
+        out = (v < self._lo) | (v > self._hi)
+        self.clamped += out.sum(axis=0)
+        v = np.minimum(self._hi, np.maximum(self._lo, v))
+        raw = np.rint(v * self._scale).astype(np.int64)
+        buf = self._buf
+        np.copyto(buf[:n], raw, where=fin)
+        buf[n:] = np.logical_and(valid, fin[:5])
+        return buf.copy()

@@ -4,10 +4,13 @@
   (``firmware_model.fixed.backends.numpy``, re-exported here): the program's schedule over
   ``int64`` arrays with a batch dimension, bit-identical to the executor
   (``tests/test_batch.py``).
-* :func:`run_batch`: the closed loop of ``hil.sim.runner.run`` for B scenarios at once: the plant
-  integrated by a vectorised RK4 (the same floating-point operations in the same order as
-  ``hil.sim.plant``, so the same bits), the sensors and fault injection per scenario (scalar, with
-  each scenario's own random streams), one batched controller scan per period.
+* :func:`run_batch`: the closed loop of ``hil.sim.runner.run`` for B scenarios at once, each
+  part in its batched shape beside the scalar one, the same bits: the plant
+  (``hil.sim.plant.BatchedPlant``), the sensors and faults (``hil.sim.sensors.BatchedSensors``,
+  ``hil.sim.faults``, each scenario with its own random streams), the references
+  (``hil.sim.trajectories.BatchedReference``), the input stage
+  (``firmware_model.programs.process_image.BatchedInputStage``), one batched controller scan
+  per period, and the metrics of ``hil.sim.metrics.error_metrics``.
 """
 
 from __future__ import annotations
@@ -18,9 +21,12 @@ from firmware_model.controllers import make_controller
 from firmware_model.fixed.backends.numpy import BatchedProgram
 from firmware_model.params import DEFAULT, Params
 from firmware_model.programs.controller import site_label
-from hil.sim.batch_io import BatchedInputStage, BatchedReference, BatchedSensors, batched_eta
+from firmware_model.programs.process_image import BatchedInputStage
+from hil.sim.faults import batched_eta
 from hil.sim.metrics import error_metrics, heading_error_of, position_error_xy, steady_window
-from hil.sim.plant import BatchedPlant
+from hil.sim.plants import make_batched_plant, truth_of
+from hil.sim.sensors import BatchedSensors
+from hil.sim.trajectories import BatchedReference
 
 __all__ = ["BatchedProgram", "BatchedFixedController", "run_batch", "BatchResult"]
 
@@ -28,7 +34,7 @@ __all__ = ["BatchedProgram", "BatchedFixedController", "run_batch", "BatchResult
 class BatchedFixedController:
     """B fixed-point controllers of one program (``<name>-fixed``) in lockstep, with the
     input stage (float to raw process image) of ``FixedPointController`` vectorised
-    (``hil.sim.batch_io.BatchedInputStage``)."""
+    (``firmware_model.programs.process_image.BatchedInputStage``)."""
 
     def __init__(self, name: str, size: int, params: Params = DEFAULT):
         base = name.removesuffix("-fixed")
@@ -47,7 +53,7 @@ class BatchedFixedController:
 
     def step(self, values, valid, ref_x, ref_y) -> np.ndarray:
         """Measurements (5, B) with their validity (5, B) and the reference points (B,), as
-        ``hil.sim.batch_io.BatchedSensors`` gives them -> torques (B, 2)."""
+        ``hil.sim.sensors.BatchedSensors`` gives them -> torques (B, 2)."""
         O = self.exe.step(self.stage.image(values, valid, ref_x, ref_y))
         return np.stack([O[0] * self._fr[0], O[1] * self._fr[1]], axis=1)
 
@@ -79,13 +85,15 @@ class BatchResult:
 
 def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
               duration: float | None = None, record: bool = False,
-              observer=None) -> BatchResult:
+              observer=None, plant: str = "paper") -> BatchResult:
     """``hil.sim.runner.run`` for every scenario at once (a fixed-point controller). With
     ``record``: the full state and torque traces (N, B, .); always the position and heading
     errors (N, B) and each scenario's metrics (as ``hil.sim.metrics.tracking_metrics``).
     ``observer(k, ctrl, u, x)``, if given, is called after each scan with the step index, the
     :class:`BatchedFixedController` (its outputs), the torque commands (B, 2) and the plant
-    state of that scan (B, 8): reductions over a long run without recording the traces."""
+    state of that scan (B, 8): reductions over a long run without recording the traces.
+    ``plant``: ``hil.sim.plants`` ("paper", the design model, as ``runner.run``; or "truth",
+    whose ground is the first scenario's: a batch shares one ground)."""
     scenarios = list(scenarios)
     B = len(scenarios)
     T = params.timing.controller_period
@@ -102,8 +110,7 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
     refs = BatchedReference([s.trajectory for s in scenarios], N, T)
     eta = batched_eta(faults, N, T)
     x0 = np.array([(*s.initial_pose, 0.0, 0.0, 0.0, 0.0, 0.0) for s in scenarios], dtype=float)
-    plant = BatchedPlant(params, x0)
-    lim = params.vehicle.tau_max
+    plant = make_batched_plant(plant, params, x0, truth_of(scenarios[0]))
     e = np.empty((N, B))
     eh = np.empty((N, B))
     state = np.empty((N, B, 8)) if record else None
@@ -123,11 +130,7 @@ def run_batch(scenarios, controller: str, seeds, params: Params = DEFAULT,
                     tau[k] = u
                 if observer is not None:
                     observer(k, ctrl, u, rows)
-            uL = np.where(np.isnan(u[:, 0]), 0.0, u[:, 0])
-            uR = np.where(np.isnan(u[:, 1]), 0.0, u[:, 1])
-            uL = np.where(uL > lim, lim, np.where(uL < -lim, -lim, uL))
-            uR = np.where(uR > lim, lim, np.where(uR < -lim, -lim, uR))
-            plant.advance(eta[k, :, 0] * uL, eta[k, :, 1] * uR, n_sub)
+            plant.step_command(u[:, 0], u[:, 1], eta[k, :, 0], eta[k, :, 1], n_sub)
     t = np.arange(N) * T
     metrics = error_metrics(t, e, eh, [steady_window(s.window, float(t[-1])) for s in scenarios])
     return BatchResult(t, state, tau, e, eh, metrics, ctrl.saturated(), ctrl.saturations())

@@ -3,6 +3,13 @@
 Each trajectory gives position, velocity and acceleration at time t, from which the reference
 heading theta_r = atan2(y', x'), speed v_r and yaw rate omega_r = (x' y'' - y' x'') / v_r^2
 follow. ``scale`` is the size that the paper's "5 %" noise on X and Y refers to.
+
+Two shapes: ``pva(t)`` at one time, ``pva_array(t)`` over an array of times with the same bits.
+Circle, figure-eight and line write their formula once over an arithmetic namespace
+(``hil.sim.shapes``: ``math`` for a float, numpy for an array, numpy's cos/sin only where they
+give the bits of ``math`` on this machine); any other trajectory (waypoints, a subclass with a
+``pva`` of its own) is evaluated point by point. :class:`BatchedReference` gives x_r, y_r and
+the heading of B trajectories over a run's time grid (``hil.sim.batch.run_batch``).
 """
 
 from __future__ import annotations
@@ -13,7 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Trajectory", "Circle", "FigureEight", "Line", "Waypoints", "from_dict"]
+from hil.sim.shapes import ARRAY, SCALAR, numpy_matches_math
+
+__all__ = ["Trajectory", "Circle", "FigureEight", "Line", "Waypoints", "from_dict",
+           "BatchedReference"]
 
 
 class Trajectory:
@@ -47,12 +57,34 @@ class Trajectory:
             peak = max(peak, (v + 0.5 * track_spacing * abs(w)) / radius)
         return peak
 
+    def pva_array(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``pva`` over an array of times: six arrays, the bits of ``pva(t_k)`` at each t_k."""
+        rows = np.array([self.pva(tk) for tk in t.tolist()], dtype=float).reshape(-1, 6)
+        return tuple(rows[:, i] for i in range(6))
+
     def to_dict(self) -> dict:
         raise NotImplementedError
 
 
+class _Analytic(Trajectory):
+    """A trajectory whose ``pva`` is one formula, ``_pva(t, ops)``, over an arithmetic
+    namespace: floats (``SCALAR``) or arrays of times (``ARRAY``), the same operations."""
+
+    def _pva(self, t, ops):
+        raise NotImplementedError
+
+    def pva(self, t):
+        return self._pva(t, SCALAR)
+
+    def pva_array(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        if type(self).pva is not _Analytic.pva:   # a subclass with a pva of its own
+            return super().pva_array(t)
+        return tuple(np.broadcast_to(np.asarray(v, dtype=float), t.shape)
+                     for v in self._pva(t, ARRAY))
+
+
 @dataclass(frozen=True)
-class Circle(Trajectory):
+class Circle(_Analytic):
     """x_r = cx + R cos(w t + phase), y_r = cy + R sin(w t + phase) (E1-E3: R=10, w=0.1)."""
 
     radius: float = 10.0
@@ -65,10 +97,10 @@ class Circle(Trajectory):
     def scale(self) -> float:
         return self.radius
 
-    def pva(self, t):
+    def _pva(self, t, ops):
         R, w = self.radius, self.omega
         a = w * t + self.phase
-        c, s = math.cos(a), math.sin(a)
+        c, s = ops.cos(a), ops.sin(a)
         return (self.cx + R * c, self.cy + R * s, -R * w * s, R * w * c,
                 -R * w * w * c, -R * w * w * s)
 
@@ -78,7 +110,7 @@ class Circle(Trajectory):
 
 
 @dataclass(frozen=True)
-class FigureEight(Trajectory):
+class FigureEight(_Analytic):
     """x_r = ax sin(w t), y_r = y0 + ay sin(2 w t) (E4: ax=10, ay=5, y0=6.8, w=0.1)."""
 
     ax: float = 10.0
@@ -90,10 +122,10 @@ class FigureEight(Trajectory):
     def scale(self) -> float:
         return max(self.ax, self.ay)
 
-    def pva(self, t):
+    def _pva(self, t, ops):
         w = self.omega
-        s1, c1 = math.sin(w * t), math.cos(w * t)
-        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
+        s1, c1 = ops.sin(w * t), ops.cos(w * t)
+        s2, c2 = ops.sin(2 * w * t), ops.cos(2 * w * t)
         return (self.ax * s1, self.y0 + self.ay * s2, self.ax * w * c1, 2 * self.ay * w * c2,
                 -self.ax * w * w * s1, -4 * self.ay * w * w * s2)
 
@@ -103,7 +135,7 @@ class FigureEight(Trajectory):
 
 
 @dataclass(frozen=True)
-class Line(Trajectory):
+class Line(_Analytic):
     """Straight line from (x0, y0) along heading at constant speed."""
 
     x0: float = 0.0
@@ -113,8 +145,8 @@ class Line(Trajectory):
 
     scale = 10.0
 
-    def pva(self, t):
-        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)
+    def _pva(self, t, ops):
+        c, s = math.cos(self.heading_rad), math.sin(self.heading_rad)   # constants: math
         d = self.speed * t
         return (self.x0 + d * c, self.y0 + d * s, self.speed * c, self.speed * s, 0.0, 0.0)
 
@@ -209,3 +241,34 @@ def from_dict(d: dict, where: str = "trajectory") -> Trajectory:
         return Waypoints(**kw)
     except ValueError as exc:
         raise ValueError(f"{where}.points: {str(exc).removeprefix('waypoints: ')}") from exc
+
+
+def _atan2(y, x):
+    """atan2 over arrays with the bits of ``math.atan2`` (numpy's where it matches here)."""
+    if numpy_matches_math("arctan2"):
+        return np.arctan2(y, x)
+    return np.array(list(map(math.atan2, y.tolist(), x.tolist())))
+
+
+class BatchedReference:
+    """x_r, y_r and the heading atan2(dy, dx) of every trajectory's ``pva(k * T)`` for
+    k < n_steps: arrays ``x``, ``y``, ``heading`` of shape (n_steps, B); ``at(k)`` gives row k.
+    The same bits as ``pva`` and ``math.atan2`` per step (``pva_array``)."""
+
+    def __init__(self, trajectories, n_steps: int, T: float):
+        trajectories = list(trajectories)
+        self.n_steps = int(n_steps)
+        self.T = T
+        t = np.arange(self.n_steps) * T
+        B = len(trajectories)
+        self.x = np.empty((self.n_steps, B))
+        self.y = np.empty((self.n_steps, B))
+        self.heading = np.empty((self.n_steps, B))
+        for j, tr in enumerate(trajectories):
+            x, y, dx, dy, _, _ = tr.pva_array(t)
+            self.x[:, j] = x
+            self.y[:, j] = y
+            self.heading[:, j] = _atan2(np.ascontiguousarray(dy), np.ascontiguousarray(dx))
+
+    def at(self, k: int):
+        return self.x[k], self.y[k], self.heading[k]
