@@ -25,7 +25,7 @@ name -> (low, high)), searched in log space, the same for every controller:
 The gains are then frozen and written to ``firmware_model/data/tuned_gains.json`` together
 with the command that reproduces them; the fault scenarios E3, E4 are only run afterwards.
 ``evaluate`` gives the worst and mean steady maximum error of a gain set over a set of seeds
-(``tmv-ftc tune --evaluate 5-14``: the held-out check).
+on the paper plant (``tmv-ftc tune --evaluate 5-14``: the held-out check).
 """
 
 from __future__ import annotations
@@ -45,9 +45,13 @@ from hil.sim.runner import run
 from hil.sim.scenarios import get_scenario
 
 __all__ = ["cost", "tune", "save_tuned", "population", "min_budget", "search_space",
-           "evaluate", "TUNING_SCENARIOS", "SIM_SEED", "DEVELOPMENT_SEEDS", "HELD_OUT_SEEDS",
+           "evaluate", "TUNING_PLANT", "TUNING_SCENARIOS", "SIM_SEED", "DEVELOPMENT_SEEDS",
+           "HELD_OUT_SEEDS",
            "POPULATION", "DEFAULT_BUDGET", "CASCADE_CAPS", "OUTER_LOOP"]
 
+#: The plant of the tuning runs: the paper's model, the design model the controllers are
+#: designed on (``hil.sim.plants``); never the truth plant (issue 19: no tuning on the truth).
+TUNING_PLANT = "paper"
 #: The scenarios of the tuning cost: fault-free, without and with the 5 % sensor noise.
 TUNING_SCENARIOS = ("E1", "E2")
 #: Seeds the tuning may see (and the results table's seeds 0-4); 5-14 are held out.
@@ -104,7 +108,8 @@ def _run_cost(controller: str, gains: dict, scenario: str, params: Params, seed:
               duration: float | None) -> float:
     ctrl = make_controller(controller, params, gains=gains, use_tuned=False)
     try:
-        res = run(get_scenario(scenario), ctrl, seed=seed, params=params, duration=duration)
+        res = run(get_scenario(scenario), ctrl, seed=seed, params=params, duration=duration,
+                  plant=TUNING_PLANT)
     except (ArithmeticError, ValueError):
         return FAIL_COST
     e = position_error(res.trace.state, res.trace.ref)
@@ -172,7 +177,7 @@ def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
     fixed = {k: v for k, v in dataclasses.asdict(defaults).items() if k not in space}
     return {"gains": {**fixed, **best[1]}, "cost": best[0], "evaluations": evals,
             "budget": budget, "seed": seed, "population": pop,
-            "scenarios": list(TUNING_SCENARIOS), "sim_seed": SIM_SEED,
+            "scenarios": list(TUNING_SCENARIOS), "sim_seed": SIM_SEED, "plant": TUNING_PLANT,
             "bounds": {n: list(b) for n, b in space.items()},
             "wall_time_s": round(time.perf_counter() - t0, 1)}
 
@@ -180,7 +185,8 @@ def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
 def _one_run(job):
     controller, gains, scenario, seed = job
     ctrl = make_controller(controller, gains=gains, use_tuned=gains is None)
-    return run(get_scenario(scenario), ctrl, seed=seed).metrics["max_pos_err_ss_m"]
+    return run(get_scenario(scenario), ctrl, seed=seed,
+               plant=TUNING_PLANT).metrics["max_pos_err_ss_m"]
 
 
 def evaluate(controller: str, scenarios, seeds, gains: dict | None = None,
