@@ -175,59 +175,54 @@ def _truth_terms(veh: Vehicle, tp: TruthParams, ops=SCALAR):
     P_max, om0, t_st = tp.P_max, tp.omega_0, tp.tau_stall
     inv_Tm = 1.0 / tp.T_motor
     F_peak = tp.mu_peak * Wt
+    inv_F_peak = 1.0 / F_peak
     sin_a = math.sin(tp.ground.slope_x)
     Wg = W * sin_a
     patches = tuple(tp.ground.patches)
 
-    def side(tau, v, mu_k):
-        """A track: drive force, slip, wheel speed, rolling/static resistance (unstuck)."""
-        F = tau * inv_r
+    def track(tau, v, c, e, mu_k, inv_Fmax):
+        """One track: drive force with traction saturation, slip, wheel speed, rolling and
+        static resistance, and its motor's torque rate. Returns (G, R, Omega, dtau, slip)."""
         Fmax = F_peak * mu_k
-        G = clip(F, -Fmax, Fmax)                 # traction saturation
-        fr = absf(G) / Fmax
+        G = tau * inv_r
+        G = clip(G, -Fmax, Fmax)                 # traction saturation
+        fr = absf(G) * inv_Fmax
         den = 1.0 - fr
         den = where(den > den_min, den, den_min)
-        i_mag = K_L * fr / den                   # hyperbolic shear law, inverted
-        i_mag = where(i_mag > s_max, s_max, i_mag)
-        i = where(G * v >= 0.0, i_mag, -i_mag)   # F sgn(v): driving fwd or back, braking
+        i = K_L * fr / den                       # hyperbolic shear law, inverted
+        i = where(i > s_max, s_max, i)
+        i = where(G * v >= 0.0, i, -i)           # F sgn(v): driving fwd or back, braking
         Om = v * inv_r / (1.0 - i)
-        return G, i, Om
-
-    def resist(G, v, R_k, Rs_k):
-        """Rolling resistance with a stick band (Karnopp): opposes v, or holds the track."""
+        # rolling resistance with a stick band (Karnopp): opposes v, or holds the track
+        av = absf(v)
         hold = G + M_side * inv_Ts * v
-        stuck = (absf(v) < v_st) & (absf(hold) <= Rs_k)
-        slide = where(v > 0.0, -R_k, R_k)
-        slide = where(absf(v) < v_st, where(hold > 0.0, -R_k, R_k), slide)
-        return where(stuck, -hold, slide)
-
-    def motor(c, e, Om, tau):
-        """Torque lag towards the command within the torque-speed envelope, times eta."""
+        R_k = R_roll * mu_k
+        push = where(av < v_st, hold, v)
+        R = where(push > 0.0, -R_k, R_k)
+        R = where((av < v_st) & (absf(hold) <= R_static * mu_k), -hold, R)
+        # the motor: a lag towards the command within the torque-speed envelope, times eta
         aO = absf(Om)
         lim = t_st * (1.0 - aO / om0)            # the voltage line
-        lim = where(lim < 0.0, 0.0, lim)
-        lim = where(lim > tau_max, tau_max, lim)
-        pw = where(aO * lim > P_max, P_max / where(aO > 0.0, aO, 1.0), lim)  # rated power
-        motoring = c * Om > 0.0
-        lim = where(motoring, pw, tau_max)
-        target = e * clip(c, -lim, lim)
-        return (target - tau) * inv_Tm
+        lim = where(lim < 0.0, 0.0, where(lim > tau_max, tau_max, lim))
+        lim = where(aO * lim > P_max, P_max / where(aO > 0.0, aO, 1.0), lim)  # rated power
+        lim = where(c * Om > 0.0, lim, tau_max)  # braking: the current limit only
+        dtau = (e * clip(c, -lim, lim) - tau) * inv_Tm
+        return G, R, Om, dtau, i
 
     def terms(X, Y, th, vx, vy, w, pL, pR, tL, tR, cL, cR, eL, eR, forces=False):
         mu_k = 1.0
-        for p in patches:
-            inside = (X >= p.x0) & (X < p.x1) & (Y >= p.y0) & (Y < p.y1)
-            mu_k = where(inside, p.mu_scale, mu_k)
+        inv_Fmax = inv_F_peak
+        if patches:
+            for p in patches:
+                inside = (X >= p.x0) & (X < p.x1) & (Y >= p.y0) & (Y < p.y1)
+                mu_k = where(inside, p.mu_scale, mu_k)
+            inv_Fmax = inv_F_peak / mu_k
         c = cos(th)
         s = sin(th)
         vL = vx - hB * w
         vR = vx + hB * w
-        GL, iL, OmL = side(tL, vL, mu_k)
-        GR, iR, OmR = side(tR, vR, mu_k)
-        R_k = R_roll * mu_k
-        Rs_k = R_static * mu_k
-        RfL = resist(GL, vL, R_k, Rs_k)
-        RfR = resist(GR, vR, R_k, Rs_k)
+        GL, RfL, OmL, dtL, iL = track(tL, vL, cL, eL, mu_k, inv_Fmax)
+        GR, RfR, OmR, dtR, iR = track(tR, vR, cR, eR, mu_k, inv_Fmax)
         # lateral and turning resistance (Wong, Kitano-Kuma)
         aw = absf(w)
         u = 2.0 * vy / (L * aw + eps_l)
@@ -247,8 +242,6 @@ def _truth_terms(veh: Vehicle, tp: TruthParams, ops=SCALAR):
         dvx = (GL + GR + RfL + RfR + Fgx + M * vy * w) * inv_Mx
         dvy = (F_lat + Fgy) * inv_M - vx * w
         dw = (M_long + M_z) * inv_I
-        dtL = motor(cL, eL, OmL, tL)
-        dtR = motor(cR, eR, OmR, tR)
         deriv = (vx * c - vy * s, vx * s + vy * c, w, dvx, dvy, dw, OmL, OmR, dtL, dtR)
         if not forces:
             return deriv
