@@ -60,7 +60,7 @@ def test_safe_state_on_silenced_sensor_group(group, messages):
     res = run_hil(E3, make_controller("smc"), seed=0, duration=7.0,
                   config=HilConfig(events=ev, acks=(t_ack_early, t_ack)))
     tr = res.run.trace
-    t, modes = tr.t, tr.modes
+    t, modes = tr.t, res.modes
     entry = t[np.argmax(modes >= Mode.SAFE_STOP)]
     assert t_off + s.loss_timeout - 1e-9 <= entry <= t_off + s.loss_timeout + 0.02
     # torque ramps to zero within ramp_time, the vehicle stands within 1.5 s of the loss
@@ -247,14 +247,14 @@ def test_e3_gnss_pos_lost_50_ms_holds_and_resynchronises(kind):
                   config=HilConfig(bus_faults=sched))
     b, tr = res.bus, res.run.trace
     e = b["e2e_errors"]
-    hold = tr.t[tr.modes == Mode.HOLD]
+    hold = tr.t[res.modes == Mode.HOLD]
     print(f"\nE3 GNSS_POS {kind} 5.00-5.05 s: mode {b['controller_mode']}, safe state "
           f"{b['time_in_safe_state_s']} s, HOLD {b['time_in_hold_s']} s "
           f"({hold.min():.2f}-{hold.max():.2f} s), e2e {e}, resyncs {b['e2e_resyncs']}, "
           f"max e_p {res.run.metrics['max_pos_err_ss_m']:.3f} m")
     assert b["controller_mode"] == "RUN" and b["safe_state_entries"] == 0
     assert b["time_in_safe_state_s"] == 0.0 and e["timeout"] == 0
-    assert np.all(tr.modes[tr.t >= 0.2] != Mode.SAFE_STOP)
+    assert np.all(res.modes[tr.t >= 0.2] != Mode.SAFE_STOP)
     assert hold.min() == pytest.approx(5.0) and hold.max() == pytest.approx(5.08)
     assert len(hold) == 9 and b["time_in_hold_s"] == pytest.approx(0.09)
     assert e["wrong_sequence"] == b["e2e_resyncs"] == 1

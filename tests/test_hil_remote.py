@@ -53,8 +53,9 @@ def test_split_over_sync_equals_the_one_process_run(tmp_path, name):
     one = run_hil(resolve_scenario("E3"), make_node_controller(base, DEFAULT), seed=0,
                   duration=2.0, config=HilConfig(log=str(tmp_path / "one.log")))
     two, ctrl = _split(name, 2.0, f"split-{name}", tmp_path / "two.log")
-    for key in ("state", "tau_eff", "tau_cmd", "modes"):
+    for key in ("state", "tau_eff", "tau_cmd"):
         assert np.array_equal(getattr(one.run.trace, key), getattr(two.run.trace, key)), key
+    assert np.array_equal(one.modes, two.modes)
     assert two.run.metrics == one.run.metrics
     o = one.summary()
     for key in ("controller_mode", "safe_state_entries", "time_in_safe_state_s", "acks",

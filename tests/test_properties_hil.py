@@ -265,7 +265,7 @@ def test_sensor_group_loss_ends_in_safe_state_and_recovers_after_ack(group, t_of
     res = run_hil(get_scenario("E1"), make_controller("ftc-fixed"), seed=1,
                   duration=t_ack + RECOVER_S, config=HilConfig(events=ev, acks=(t_ack,)))
     tr = res.run.trace
-    t, modes = tr.t, tr.modes
+    t, modes = tr.t, res.modes
     assert modes.max() >= Mode.SAFE_STOP
     entry = t[np.argmax(modes >= Mode.SAFE_STOP)]
     assert t0 + s.loss_timeout - 1e-9 <= entry <= t0 + s.loss_timeout + 0.02
@@ -307,10 +307,10 @@ def test_gap_of_n_frames_holds_or_stops_as_the_table_says(msg, gap, kind):
         CODEC.by_name)
     res = run_hil(get_scenario("E3"), make_controller("pid"), seed=2, duration=t0 + 0.5,
                   config=HilConfig(bus_faults=sched))
-    b, tr = res.bus, res.run.trace
+    b = res.bus
     assert b["injected"][kind] == gap and b["internal_errors"] == 0
     assert b["e2e_errors"]["wrong_sequence"] == b["e2e_resyncs"] <= 1
-    modes = tr.modes
+    modes = res.modes
     if msg == "TORQUE_CMD":
         trips = (drive_back(kind, gap) + 1) * T > SafetyConfig().drive_timeout + 1e-9
         assert b["drive_timeouts"] == int(trips), (b["drive_timeouts"], trips)

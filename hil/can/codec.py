@@ -49,13 +49,10 @@ class MessageSpec:
     frame_id: int
     length: int
     data_id: int | None          # None: not E2E-protected
-    cycle_time_s: float | None
     message: object = field(repr=False)
     #: (signal name, minimum, maximum) of the value signals
     ranges: tuple = ()
     reserved: tuple = ()
-    crc_signal: str | None = None
-    counter_signal: str | None = None
     defaults: dict = field(default_factory=dict)
 
     @property
@@ -73,22 +70,21 @@ class Codec:
         for m in self.db.messages:
             attrs = m.dbc.attributes if m.dbc is not None else {}
             data_id = attrs["E2E_DataID"].value if "E2E_DataID" in attrs else None
-            crc = cnt = None
+            crc = cnt = False  # an E2E message has both (bytes 0 and 1: e2e.protect writes them)
             ranges, reserved = [], []
             for s in m.signals:
                 if s.name.endswith("_CRC"):
-                    crc = s.name
+                    crc = True
                 elif s.name.endswith("_CNT"):
-                    cnt = s.name
+                    cnt = True
                 elif "_RSV" in s.name:
                     reserved.append(s.name)
                 else:
                     ranges.append((s.name, s.minimum, s.maximum))
-            if data_id is not None and (crc is None or cnt is None):
+            if data_id is not None and not (crc and cnt):
                 raise HilCanError(f"{m.name}: an E2E message needs a *_CRC and a *_CNT signal")
-            spec = MessageSpec(m.name, m.frame_id, m.length, data_id,
-                               None if m.cycle_time is None else m.cycle_time / 1000.0, m,
-                               tuple(ranges), tuple(reserved), crc, cnt)
+            spec = MessageSpec(m.name, m.frame_id, m.length, data_id, m, tuple(ranges),
+                               tuple(reserved))
             spec.defaults = {s.name: 0 for s in m.signals}
             self.by_name[m.name] = spec
             self.by_id[m.frame_id] = spec

@@ -81,6 +81,9 @@ class HilConfig:
     nodes: frozenset | None = None
     #: seconds the plant side waits for the TORQUE_CMD answering a SYNC (lockstep)
     sync_timeout: float = 1.0
+    #: the simulated vehicle (``hil.sim.plants``): "paper" (the design model, as
+    #: ``hil.sim.runner.run``) or "truth"; ``tmv-ftc hil`` defaults to ``DEFAULT_PLANT``
+    plant: str = "paper"
 
 
 @dataclass
@@ -92,6 +95,8 @@ class HilResult:
     faults: tuple = ()
     #: the scenario's sensor and actuator faults for this controller (``FaultSchedule``)
     scenario_faults: object = None
+    #: the controller's mode (``hil.can.nodes.Mode``) after each scan, one per trace row
+    modes: np.ndarray | None = None
 
     def summary(self) -> dict:
         out = self.run.summary()
@@ -190,214 +195,290 @@ class QuantisedController:
 def run_hil(scenario, controller, seed: int = 0, params: Params = DEFAULT,
             duration: float | None = None, config: HilConfig | None = None,
             progress=None) -> HilResult:
-    """One scenario over the bus; returns the direct runner's result plus bus statistics."""
+    """One scenario over the bus; returns the direct runner's result plus bus statistics
+    (the order of a period is in the module docstring: ``_Run.period``)."""
     config = config or HilConfig()
     if config.mode not in ("lockstep", "realtime"):
         raise ValueError(f"mode must be 'lockstep' or 'realtime', got {config.mode!r}")
-    rt = config.mode == "realtime"
     t_wall = time.perf_counter()
-    T = params.timing.controller_period
-    n_sub = params.timing.substeps
-    h = params.timing.plant_step
-    duration = scenario.duration if duration is None else duration
-    N = int(round(duration / T)) + 1
-    codec = load_codec()
-    safety = config.safety
-    virtual = config.interface == "virtual"
-    channel = config.channel
-    if channel is None:
-        channel = f"tmv-hil-{next(_RUN_IDS)}-{id(config):x}" if virtual else "vcan0"
+    run = _Run(scenario, controller, seed, params, duration, config)
+    try:
+        run.start_clock()
+        for k in range(run.N):
+            run.period(k)
+            if progress is not None and k % 500 == 0:
+                progress(k, run.N)
+    finally:
+        run.bus.close()
+    return run.result(t_wall)
 
-    plant = PlantNode(codec, scenario, controller.name, seed, params, safety)
-    planner = PlannerNode(codec, scenario.trajectory)
-    operator = OperatorNode(codec, config.acks)
-    if config.nodes is None or "controller" in config.nodes:
-        ctrl = ControllerNode(codec, controller, params, safety)
-    else:  # the controller on its own node (hil.can.remote): SYNC out, the answer in
 
-        ctrl = ExternalController(codec, params, config.sync_timeout, config.settle)
-    injector = FaultInjector(config.bus_faults, codec, seed, tick=h)
-    has_babble = any(f.kind == "babble" for f in config.bus_faults.faults)
+class _Bus:
+    """The buses of one run: a port per sending group (plant, controller, the field nodes, a
+    babbler), the fault injector between the senders and the buses, the log, and in real
+    time the controller's ``Inbox`` behind a ``can.Notifier``. Whatever fails while they are
+    opened, each one opened is shut down (``close``)."""
 
-    buses = []
-    logger = None
-    if config.log:  # before any bus: a log that cannot be opened leaves no bus open
+    def __init__(self, config: HilConfig, channel, nodes: dict, rt: bool):
+        self.config, self.channel = config, channel
+        self.virtual = config.interface == "virtual"
+        self.injector = nodes["injector"]
+        self.buses: list = []
+        self.logger = self.inbox = self.notifier = None
+        if config.log:  # before any bus: a log that cannot be opened leaves no bus open
+            self.logger = open_log(config.log)
+        try:
+            self.plant, self.ctrl, self.field = (self._port(n) for n in
+                                                 ("plant", "ctrl", "field"))
+            has_babble = any(f.kind == "babble" for f in config.bus_faults.faults)
+            self.babble = self._port("babbler") if has_babble else None
+            self.ports = [p for p in (self.plant, self.ctrl, self.field, self.babble)
+                          if p is not None]
+            self.senders = ((nodes["plant"], self.plant, "PLANT"),
+                            (nodes["planner"], self.field, "PLANNER"),
+                            (nodes["operator"], self.field, "OPERATOR"),
+                            (nodes["ctrl"], self.ctrl, "CTRL"))
+            if rt:
+                self.inbox = Inbox()
+                self.notifier = can.Notifier(self.ctrl.bus, [self.inbox], timeout=0.05)
+            self.stats = {"frames_sent": 0, "tx_errors": 0}
+            if hasattr(nodes["ctrl"], "attach"):
+                nodes["ctrl"].attach(self.plant, self.ctrl, (self.field, self.babble),
+                                     self.logger, self.stats, rt)
+        except BaseException:
+            self.close()
+            raise
 
-        logger = open_log(config.log)
+    def _port(self, name: str) -> Port:
+        b = open_bus(self.config.interface, self.channel)
+        self.buses.append(b)
+        return Port(name, b, self.virtual, self.config.settle)
 
-    def port(name):
-        b = open_bus(config.interface, channel)
-        buses.append(b)
-        return Port(name, b, virtual, config.settle)
-
-    inbox = notifier = None
-    try:  # whatever fails while the buses are set up, each one opened is shut down
-        p_plant, p_ctrl, p_field = port("plant"), port("ctrl"), port("field")
-        p_babble = port("babbler") if has_babble else None
-        ports = [p for p in (p_plant, p_ctrl, p_field, p_babble) if p is not None]
-        senders = ((plant, p_plant, "PLANT"), (planner, p_field, "PLANNER"),
-                   (operator, p_field, "OPERATOR"), (ctrl, p_ctrl, "CTRL"))
-        if rt:
-            inbox = Inbox()
-            notifier = can.Notifier(p_ctrl.bus, [inbox], timeout=0.05)
-
-        stats = {"frames_sent": 0, "tx_errors": 0}
-        if hasattr(ctrl, "attach"):
-            ctrl.attach(p_plant, p_ctrl, (p_field, p_babble), logger, stats, rt)
-    except BaseException:
-        _close(notifier, logger, buses)
-        raise
-
-    def send_all(t):
-        for node, p, name in senders:
+    def send_all(self, t: float) -> None:
+        """Every node's queued frames into the injector, then what is due at ``t``."""
+        for node, p, name in self.senders:
             for mname, msg in node.out.take():
-                injector.submit(mname, msg, p, name, t)
-        flush(t)
+                self.injector.submit(mname, msg, p, name, t)
+        self.flush(t)
 
-    def flush(t):
-        for msg, p in injector.due(t, p_babble):
+    def flush(self, t: float) -> None:
+        """The frames the injector releases at ``t`` onto their buses (a failed send is a
+        tx error); every other port expects each one."""
+        stats = self.stats
+        for msg, p in self.injector.due(t, self.babble):
             try:
                 p.bus.send(msg, timeout=SEND_TIMEOUT)
             except can.CanError:
                 stats["tx_errors"] += 1
                 continue
             stats["frames_sent"] += 1
-            for q in ports:
+            for q in self.ports:
                 if q is not p:
                     q.expected += 1
-            if logger is not None:
-                logger.on_message_received(msg)
+            if self.logger is not None:
+                self.logger.on_message_received(msg)
 
-    events = sorted(config.events, key=lambda e: e[0])
-    nodes = {"plant": plant, "planner": planner, "operator": operator, "ctrl": ctrl,
-             "injector": injector}
+    def close(self) -> None:
+        _close(self.notifier, self.logger, self.buses)
 
-    t_arr = np.arange(N) * T
-    state = np.empty((N, 8))
-    ref = np.empty((N, 2))
-    ref_heading = np.empty(N)
-    meas = np.empty((N, 5))
-    valid = np.empty((N, 5), dtype=bool)
-    counts = np.empty((N, 2), dtype=np.int64)
-    tau_cmd = np.empty((N, 2))
-    tau_eff = np.empty((N, 2))
-    eta = np.empty((N, 2))
-    slip = np.empty((N, 2))
-    modes = np.empty(N, dtype=np.int8)
-    est_rows: list[dict] = []
-    record_est = bool(controller.estimates())
-    k_speed = 1.0 / plant.sensors.counts_per_speed
-    lateness: list[float] = []
-    durations: list[float] = []
-    misses = 0
-    t0 = time.perf_counter()
 
-    def pace(t):
-        target = t0 + t
+class _Clock:
+    """Real time: the wall clock a run is paced to, and the scans' lateness, durations and
+    deadline misses (``scan_jitter``, ``scan_duration``, ``deadline_misses``)."""
+
+    def __init__(self, period: float):
+        self.period = period
+        self.t0 = time.perf_counter()
+        self.lateness: list[float] = []
+        self.durations: list[float] = []
+        self.misses = 0
+
+    def pace(self, t: float) -> None:
+        """Wait until ``t`` after the start (sleeping to 0.3 ms before it, then spinning)."""
+        target = self.t0 + t
         while True:
-            now = time.perf_counter()
-            d = target - now
+            d = target - time.perf_counter()
             if d <= 0:
                 return
             if d > 0.0004:
                 time.sleep(d - 0.0003)
 
-    def scan(t):
-        nonlocal misses
-        if rt:
-            start = time.perf_counter()
-            lateness.append(start - (t0 + t))
-            for msg in inbox.take():
-                ctrl.rx.feed(msg, msg.timestamp if virtual else t)
+    def scan_started(self, t: float) -> float:
+        start = time.perf_counter()
+        self.lateness.append(start - (self.t0 + t))
+        return start
+
+    def scan_ended(self, t: float, start: float) -> None:
+        end = time.perf_counter()
+        self.durations.append(end - start)
+        if end - (self.t0 + t) > self.period:
+            self.misses += 1
+
+    def stats(self, inbox) -> dict:
+        return {"scan_jitter": _percentiles(self.lateness),
+                "scan_duration": _percentiles(self.durations),
+                "deadline_misses": self.misses,
+                "scans_late_over_1ms": int(sum(1 for x in self.lateness if x > 1e-3)),
+                "notifier_errors": inbox.errors}
+
+
+class _Record:
+    """The trace of a run, one row per controller period (``hil.sim.runner.Trace``), and the
+    controller mode of each scan (``HilResult.modes``)."""
+
+    def __init__(self, N: int, T: float, controller, plant):
+        self.t = np.arange(N) * T
+        self.state = np.empty((N, 8))
+        self.ref = np.empty((N, 2))
+        self.ref_heading = np.empty(N)
+        self.meas = np.empty((N, 5))
+        self.valid = np.empty((N, 5), dtype=bool)
+        self.counts = np.empty((N, 2), dtype=np.int64)
+        self.tau_cmd = np.empty((N, 2))
+        self.tau_eff = np.empty((N, 2))
+        self.eta = np.empty((N, 2))
+        self.slip = np.empty((N, 2))
+        self.modes = np.empty(N, dtype=np.int8)
+        self.est_rows: list[dict] = []
+        self.controller = controller
+        self.record_est = bool(controller.estimates())
+        self.k_speed = 1.0 / plant.sensors.counts_per_speed
+
+    def end_of_period(self, k: int, ctrl, plant, m, u) -> None:
+        """What period ``k`` leaves: the slip, what the controller read (``m`` when it read
+        nothing yet), its torque (zero before its first scan), its mode and estimates."""
+        self.slip[k] = plant.plant.slip
+        cm = ctrl.last_meas if ctrl.last_meas is not None else m
+        self.meas[k] = (cm.x, cm.y, cm.theta, cm.count_l * self.k_speed,
+                        cm.count_r * self.k_speed)
+        self.valid[k] = cm.valid
+        self.counts[k] = (cm.count_l, cm.count_r)
+        self.tau_cmd[k] = ctrl.tau if u is not None else (0.0, 0.0)
+        self.modes[k] = ctrl.mode
+        if self.record_est:
+            self.est_rows.append(ctrl.est or self.controller.estimates())
+
+    def trace(self) -> Trace:
+        estimates = {}
+        if self.est_rows:
+            for key in self.est_rows[0]:
+                try:
+                    estimates[key] = np.asarray([row[key] for row in self.est_rows],
+                                                dtype=float)
+                except (KeyError, ValueError, TypeError):
+                    pass
+        return Trace(self.t, self.state, self.ref, self.ref_heading, self.meas, self.valid,
+                     self.counts, self.tau_cmd, self.tau_eff, self.eta, self.slip, estimates)
+
+
+class _Run:
+    """One HIL run: the nodes, their buses (``_Bus``), the record, and in real time the
+    clock; ``period(k)`` is one controller period in the order of the module docstring."""
+
+    def __init__(self, scenario, controller, seed: int, params: Params, duration, config):
+        self.scenario, self.controller, self.seed, self.config = (scenario, controller, seed,
+                                                                  config)
+        self.rt = config.mode == "realtime"
+        self.T = params.timing.controller_period
+        self.n_sub = params.timing.substeps
+        self.h = params.timing.plant_step
+        duration = scenario.duration if duration is None else duration
+        self.N = int(round(duration / self.T)) + 1
+        self.codec = codec = load_codec()
+        safety = config.safety
+        channel = config.channel
+        if channel is None:
+            channel = f"tmv-hil-{next(_RUN_IDS)}-{id(config):x}" \
+                if config.interface == "virtual" else "vcan0"
+        self.plant = PlantNode(codec, scenario, controller.name, seed, params, safety,
+                               config.plant)
+        self.planner = PlannerNode(codec, scenario.trajectory)
+        self.operator = OperatorNode(codec, config.acks)
+        if config.nodes is None or "controller" in config.nodes:
+            self.ctrl = ControllerNode(codec, controller, params, safety)
+        else:  # the controller on its own node (hil.can.remote): SYNC out, the answer in
+            self.ctrl = ExternalController(codec, params, config.sync_timeout, config.settle)
+        self.injector = FaultInjector(config.bus_faults, codec, seed, tick=self.h)
+        self.nodes = {"plant": self.plant, "planner": self.planner, "operator": self.operator,
+                      "ctrl": self.ctrl, "injector": self.injector}
+        self.events = sorted(config.events, key=lambda e: e[0])
+        self.rec = _Record(self.N, self.T, controller, self.plant)
+        self.clock = None
+        self.bus = _Bus(config, channel, self.nodes, self.rt)  # last: run_hil closes it
+
+    def start_clock(self) -> None:
+        self.clock = _Clock(self.T)
+
+    def scan(self, t: float):
+        """One controller scan at ``t``: what its bus holds, the scan, its frames out."""
+        ctrl, clock = self.ctrl, self.clock
+        if self.rt:
+            start = clock.scan_started(t)
+            for msg in self.bus.inbox.take():
+                ctrl.rx.feed(msg, msg.timestamp if self.bus.virtual else t)
         else:
-            ctrl.feed(p_ctrl.drain(), t)
+            ctrl.feed(self.bus.ctrl.drain(), t)
         u = ctrl.scan(t)
-        send_all(t)
-        if rt:
-            end = time.perf_counter()
-            durations.append(end - start)
-            if end - (t0 + t) > T:
-                misses += 1
+        self.bus.send_all(t)
+        if self.rt:
+            clock.scan_ended(t, start)
         return u
 
-    try:
-        for k in range(N):
-            tk = k * T
-            if rt:
-                pace(tk)
-            while events and events[0][0] <= tk + 1e-9:
-                events.pop(0)[1](nodes)
-            state[k] = plant.plant.x
-            m = plant.publish(tk)
-            (xr, yr), head = planner.publish(tk)
-            ref[k] = (xr, yr)
-            ref_heading[k] = head
-            operator.publish(tk)
-            eta[k] = plant.eta
-            send_all(tk)
-            p_field.drain()
-            if p_babble is not None:
-                p_babble.drain()
-            u = None
-            if not rt:
-                u = scan(tk)
-            for j in range(n_sub):
-                tj = tk + j * h
-                if j > 0:
-                    if rt:
-                        pace(tj)
-                    flush(tj)
-                    if rt and j == n_sub // 2:
-                        u = scan(tj)
-                    elif not rt:
-                        late = p_ctrl.drain()
-                        if late:
-                            ctrl.feed(late, tj)
-                plant.receive(p_plant.drain(), tj, j == 0)
-                eff = plant.substep(tj)
-                if j == 0:
-                    tau_eff[k] = eff
-            slip[k] = plant.plant.slip
-            cm = ctrl.last_meas if ctrl.last_meas is not None else m
-            meas[k] = (cm.x, cm.y, cm.theta, cm.count_l * k_speed, cm.count_r * k_speed)
-            valid[k] = cm.valid
-            counts[k] = (cm.count_l, cm.count_r)
-            tau_cmd[k] = ctrl.tau if u is not None else (0.0, 0.0)
-            modes[k] = ctrl.mode
-            if record_est:
-                est_rows.append(ctrl.est or controller.estimates())
-            if progress is not None and k % 500 == 0:
-                progress(k, N)
-    finally:
-        _close(notifier, logger, buses)
+    def period(self, k: int) -> None:
+        rt, bus, plant, rec, h = self.rt, self.bus, self.plant, self.rec, self.h
+        tk = k * self.T
+        if rt:
+            self.clock.pace(tk)
+        while self.events and self.events[0][0] <= tk + 1e-9:
+            self.events.pop(0)[1](self.nodes)
+        rec.state[k] = plant.plant.x
+        m = plant.publish(tk)
+        (xr, yr), head = self.planner.publish(tk)
+        rec.ref[k] = (xr, yr)
+        rec.ref_heading[k] = head
+        self.operator.publish(tk)
+        rec.eta[k] = plant.eta
+        bus.send_all(tk)
+        bus.field.drain()
+        if bus.babble is not None:
+            bus.babble.drain()
+        u = None
+        if not rt:
+            u = self.scan(tk)
+        for j in range(self.n_sub):
+            tj = tk + j * h
+            if j > 0:
+                if rt:
+                    self.clock.pace(tj)
+                bus.flush(tj)
+                if rt and j == self.n_sub // 2:
+                    u = self.scan(tj)
+                elif not rt:
+                    late = bus.ctrl.drain()
+                    if late:
+                        self.ctrl.feed(late, tj)
+            plant.receive(bus.plant.drain(), tj, j == 0)
+            eff = plant.substep(tj)
+            if j == 0:
+                rec.tau_eff[k] = eff
+        rec.end_of_period(k, self.ctrl, plant, m, u)
 
-    estimates = {}
-    if est_rows:
-        for key in est_rows[0]:
-            try:
-                estimates[key] = np.asarray([row[key] for row in est_rows], dtype=float)
-            except (KeyError, ValueError, TypeError):
-                pass
-    trace = Trace(t_arr, state, ref, ref_heading, meas, valid, counts, tau_cmd, tau_eff, eta,
-                  slip, estimates)
-    trace.modes = modes
-    window = steady_window(scenario.window, float(t_arr[-1]))
-    metrics = tracking_metrics(t_arr, state, ref, ref_heading, window)
-    metrics["window_s"] = list(window)
-    res = RunResult(scenario.name, controller.name, seed, trace, metrics,
-                    time.perf_counter() - t_wall)
-    bus = bus_stats(stats, injector, ctrl, plant, ports, codec)
-    bus["interface"] = config.interface
-    bus["channel"] = str(channel)
-    bus["mode"] = config.mode
-    if rt:
-        bus["scan_jitter"] = _percentiles(lateness)
-        bus["scan_duration"] = _percentiles(durations)
-        bus["deadline_misses"] = misses
-        bus["scans_late_over_1ms"] = int(sum(1 for x in lateness if x > 1e-3))
-        bus["notifier_errors"] = inbox.errors
-    return HilResult(res, bus, list(ctrl.events), tuple(config.bus_faults.faults),
-                     plant.faults)
+    def result(self, t_wall: float) -> HilResult:
+        rec, scenario = self.rec, self.scenario
+        window = steady_window(scenario.window, float(rec.t[-1]))
+        metrics = tracking_metrics(rec.t, rec.state, rec.ref, rec.ref_heading, window)
+        metrics["window_s"] = list(window)
+        res = RunResult(scenario.name, self.controller.name, self.seed, rec.trace(), metrics,
+                        time.perf_counter() - t_wall)
+        bus = bus_stats(self.bus.stats, self.injector, self.ctrl, self.plant, self.bus.ports,
+                        self.codec)
+        bus["interface"] = self.config.interface
+        bus["channel"] = str(self.bus.channel)
+        bus["mode"] = self.config.mode
+        if self.rt:
+            bus.update(self.clock.stats(self.bus.inbox))
+        return HilResult(res, bus, list(self.ctrl.events), tuple(self.config.bus_faults.faults),
+                         self.plant.faults, rec.modes)
 
 
 def _close(notifier, logger, buses) -> None:

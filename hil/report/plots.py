@@ -172,7 +172,7 @@ def plot_hil(result, path: str | Path) -> Path:
     t = tr.t
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.01
     t_end = float(t[-1] + dt)
-    modes = getattr(tr, "modes", None)
+    modes = result.modes
     if modes is None:
         modes = np.full(len(t), Mode.RUN, dtype=np.int8)
     safe = _intervals(t, modes >= Mode.SAFE_STOP, dt)
