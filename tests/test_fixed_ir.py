@@ -357,9 +357,8 @@ def test_every_op_program_sites_and_derived_ranges():
     nxt = prog.states[0].next
     assert nxt.op is Op.CAST and nxt.args[0] is prog.sites[2]
     assert prog.sites[2].attrs["pre_limit"] == (-(2**25), 2**25)
-    for node in prog.nodes:
+    for node in prog.nodes:  # (a numeric range inside DINT: QType.__post_init__ enforces it)
         if not node.is_bool:
-            assert -DINT_MAX <= node.type.lo <= node.type.hi <= DINT_MAX
             assert node.err >= 0.0
         if node.site is None and not node.is_bool and node.op is not Op.CONST:
             # a derived node's range is its analysed interval

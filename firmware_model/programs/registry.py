@@ -22,7 +22,7 @@ from firmware_model.programs.controller import FixedPointController
 __all__ = ["PROGRAMS", "build_program", "make_fixed_controller", "program_gains",
            "UnknownProgramError"]
 
-#: program name -> (module, reference gains class path)
+#: program name -> the dotted path of the module whose ``build`` makes its IR (imported on use)
 PROGRAMS = {
     "pid": "firmware_model.programs.pid",
     "smc": "firmware_model.programs.smc",
