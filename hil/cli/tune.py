@@ -15,7 +15,7 @@ NAME = "tune"
 HELP = "tune a controller's free gains (E1 + E2, cascade bounds, fixed budget)"
 
 #: The scenarios ``--evaluate`` reports.
-EVALUATE_SCENARIOS = ("E1", "E2", "E3", "E4")
+EVALUATE_SCENARIOS = ("E1", "E2", "E3", "E4", "E4-paper")
 
 
 def seed_range(text: str) -> range:
