@@ -16,7 +16,8 @@ import numpy as np
 
 __all__ = ["SETTLE_THRESHOLD_M", "position_error", "heading_error", "position_error_xy",
            "heading_error_of", "steady_window", "settling_time", "error_metrics",
-           "tracking_metrics", "estimate_summary"]
+           "tracking_metrics", "estimate_summary", "ONSET_WINDOW_S", "fault_onsets",
+           "torque_rate"]
 
 SETTLE_THRESHOLD_M = 0.1
 
@@ -122,3 +123,34 @@ def estimate_summary(res, ctrl) -> dict:
     if hasattr(ctrl, "flag_times"):
         out["fault_flags"] = dict(ctrl.flag_times)
     return out
+
+
+#: A torque step within this many seconds after a fault starts (or ends) is the fault's onset
+#: and is not counted by :func:`torque_rate` (docs/ftc.md §5, "Smooth torque").
+ONSET_WINDOW_S = 0.5
+
+
+def fault_onsets(faults) -> list[float]:
+    """The times at which a ``FaultSchedule``'s faults start or end (sensor and actuator)."""
+    times = set()
+    for f in (*faults.sensor, *faults.actuator):
+        times.add(float(f.start))
+        if getattr(f, "end", None) is not None:
+            times.add(float(f.end))
+    return sorted(times)
+
+
+def torque_rate(t, tau, onsets=(), window: float = ONSET_WINDOW_S) -> dict:
+    """Mean and max |delta tau| per scan [N m] of a torque trace ``tau`` (N, 2) at times ``t``,
+    over both motors, without the steps of the ``window`` seconds after each time in
+    ``onsets`` (a fault's onset: ``fault_onsets``). ``n_steps``: the steps counted."""
+    t = np.asarray(t, dtype=float)
+    d = np.abs(np.diff(np.asarray(tau, dtype=float), axis=0))
+    keep = np.ones(len(d), dtype=bool)
+    for t0 in onsets:
+        keep &= ~((t[1:] >= t0 - 1e-9) & (t[1:] < t0 + window - 1e-9))
+    d = d[keep]
+    if d.size == 0:
+        return {"mean_dtau_Nm": 0.0, "max_dtau_Nm": 0.0, "n_steps": 0}
+    return {"mean_dtau_Nm": float(np.mean(d)), "max_dtau_Nm": float(np.max(d)),
+            "n_steps": int(len(d))}
