@@ -18,6 +18,11 @@ Magnitudes are per channel class: ``pos`` (x, y) in m, ``theta`` in rad, ``wheel
 omega_r) in rad/s; ``noise`` is a ``level`` (fraction of the channel's scale, as the paper's
 "5 %"). ``stuck`` holds the value read at onset and ``dropout`` has no magnitude: their
 magnitude for plots is the fault's duration.
+
+The kinds, their fields, the ranges a schedule accepts, the stress envelope's ranges and the
+plot magnitudes are those of the fault table ``hil.sim.faults.KINDS``; an envelope is checked
+against it when it is built (:func:`check_envelope`): only kinds of the table, a range for every
+field a drawn fault needs, each within what a fault schedule accepts.
 """
 
 from __future__ import annotations
@@ -29,19 +34,24 @@ import numpy as np
 
 from firmware_model.interface import CHANNELS
 from firmware_model.reference.ftc import FTCGains
-from hil.sim.faults import SENSOR_KINDS, ActuatorFault, FaultSchedule, SensorFault
+from hil.sim.faults import (
+    KINDS,
+    SIDES,
+    ActuatorFault,
+    FaultSchedule,
+    SensorFault,
+    channel_class,
+    noise_sigma,
+    param_range,
+)
 from hil.sim.trajectories import Circle, FigureEight, Trajectory
 
-__all__ = ["Envelope", "ENVELOPES", "get_envelope", "channel_class", "magnitude",
+__all__ = ["Envelope", "ENVELOPES", "get_envelope", "check_envelope", "channel_class", "magnitude",
            "sample_schedule", "sample_trajectory", "sample_pose", "sample_case",
            "start_pose", "IDENTIFIABLE", "identifiable", "MAGNITUDE_UNITS", "magnitude_unit",
            "magnitude_label", "describe"]
 
 Range = tuple[float, float]
-
-
-def channel_class(channel: str) -> str:
-    return {"x": "pos", "y": "pos", "theta": "theta"}.get(channel, "wheel")
 
 
 @dataclass(frozen=True)
@@ -82,6 +92,9 @@ class Envelope:
     #: run length the properties use [s]
     duration: float = 20.0
 
+    def __post_init__(self):
+        check_envelope(self)
+
     def kind_fields(self, kind: str) -> dict:
         return self.magnitudes.get(kind, {})
 
@@ -97,6 +110,43 @@ class Envelope:
         return (lo, max(lo, min(hi, self.speed[1] / (math.sqrt(2.0) * omega))))
 
 
+def check_envelope(env: Envelope) -> None:
+    """Raise ``ValueError`` unless ``env`` draws only kinds of the fault table
+    (``hil.sim.faults.KINDS``), with a range on each of its channels' classes for every field a
+    drawn fault needs (the required ones, and exactly one of a ``one_of`` group) and only for
+    fields of the kind, each range within what a fault schedule accepts
+    (``hil.sim.faults.param_range``)."""
+    where = f"envelope {env.name!r}"
+    for kind in env.sensor_kinds:
+        if kind not in KINDS:
+            raise ValueError(f"{where}: sensor kind {kind!r} is not a kind of the fault table "
+                             f"(hil.sim.faults.KINDS: {list(KINDS)!r})")
+    classes = sorted({channel_class(c) for c in env.channels})
+    for kind, fields in env.magnitudes.items():
+        if kind not in env.sensor_kinds:
+            raise ValueError(f"{where}: magnitudes for {kind!r}, which it does not draw")
+        for fname, per in fields.items():
+            if fname not in KINDS[kind].fields:
+                raise ValueError(f"{where}: {kind}.{fname} is not a field of a {kind!r} fault "
+                                 f"(fields: {list(KINDS[kind].fields)!r})")
+            for cls in classes:
+                if cls not in per:
+                    raise ValueError(f"{where}: {kind}.{fname} has no range for {cls!r}")
+                lo, hi = per[cls]
+                plo, phi = param_range(fname, cls)
+                if not plo <= lo <= hi <= phi:
+                    raise ValueError(f"{where}: {kind}.{fname} on {cls!r}: expected a range "
+                                     f"within [{plo}, {phi}], got {per[cls]!r}")
+    for kind in env.sensor_kinds:
+        fk, drawn = KINDS[kind], env.magnitudes.get(kind, {})
+        missing = [f for f in fk.required if f not in drawn]
+        if missing:
+            raise ValueError(f"{where}: draws {kind!r} faults but has no range for {missing!r}")
+        if fk.one_of and sum(f in drawn for f in fk.one_of) != 1:
+            raise ValueError(f"{where}: a {kind!r} fault needs a range for exactly one of "
+                             f"{list(fk.one_of)!r}")
+
+
 _A2_MAG = {
     "noise": {"level": {"pos": (0.0, 0.005), "theta": (0.0, 0.005), "wheel": (0.0, 0.01)}},
     "drift": {"rate": {"pos": (-0.01, 0.01), "theta": (-0.002, 0.002),
@@ -104,16 +154,8 @@ _A2_MAG = {
     "scale": {"gain": {"pos": (0.995, 1.005), "theta": (0.99, 1.01), "wheel": (0.98, 1.02)}},
 }
 
-_STRESS_MAG = {
-    "noise": {"level": {"pos": (0.0, 0.1), "theta": (0.0, 0.1), "wheel": (0.0, 0.1)}},
-    "bias": {"value": {"pos": (-3.0, 3.0), "theta": (-1.0, 1.0), "wheel": (-10.0, 10.0)}},
-    "drift": {"rate": {"pos": (-0.2, 0.2), "theta": (-0.05, 0.05), "wheel": (-1.0, 1.0)}},
-    "stuck": {},
-    "dropout": {},
-    "spike": {"amplitude": {"pos": (0.1, 5.0), "theta": (0.05, 2.0), "wheel": (1.0, 30.0)},
-              "probability": {"pos": (0.01, 0.2), "theta": (0.01, 0.2), "wheel": (0.01, 0.2)}},
-    "scale": {"gain": {"pos": (0.5, 1.5), "theta": (0.5, 1.5), "wheel": (0.0, 2.0)}},
-}
+#: every kind of the fault table, with the table's stress ranges
+_STRESS_MAG = {k.name: k.stress for k in KINDS.values()}
 
 ENVELOPES: dict[str, Envelope] = {
     "assumption-2": Envelope(
@@ -133,7 +175,7 @@ ENVELOPES: dict[str, Envelope] = {
         doc="every sensor fault kind on every channel (abrupt biases up to 3 m / 1 rad / "
             "10 rad/s, stuck values, dropouts, spikes, gain 0-2 on wheels), actuator steps or "
             "ramps down to eta = 0.3; bus faults in the HIL",
-        sensor_kinds=tuple(SENSOR_KINDS),
+        sensor_kinds=tuple(KINDS),
         n_sensor=(1, 3), n_actuator=(0, 2),
         onset=(3.0, 14.0), length=(0.2, 10.0),
         magnitudes=_STRESS_MAG,
@@ -178,17 +220,9 @@ def magnitude(f: SensorFault | ActuatorFault, run_end: float | None = None) -> f
     without it). Units: :func:`magnitude_label`."""
     if isinstance(f, ActuatorFault):
         return 1.0 - f.eta
-    k = f.kind
-    if k == "bias":
-        return abs(f.value)
-    if k == "drift":
-        return abs(f.rate)
-    if k == "noise":
-        return f.level if f.level is not None else f.sigma
-    if k == "spike":
-        return f.amplitude
-    if k == "scale":
-        return abs(f.gain - 1.0)
+    of = KINDS[f.kind].magnitude
+    if of is not None:
+        return of(f)
     if f.end is None:
         return math.inf if run_end is None else max(0.0, run_end - f.start)
     return f.end - f.start
@@ -199,18 +233,8 @@ def magnitude(f: SensorFault | ActuatorFault, run_end: float | None = None) -> f
 #: ``wheel``: omega_l, omega_r). A kind whose magnitude has one unit on every channel maps to
 #: a string.
 MAGNITUDE_UNITS: dict[str, dict[str, str] | str] = {
-    "bias": {"pos": "m", "theta": "rad", "wheel": "rad/s"},
-    "drift": {"pos": "m/s", "theta": "rad/s", "wheel": "rad/s²"},
-    "spike": {"pos": "m", "theta": "rad", "wheel": "rad/s"},
-    "noise": "of scale",
-    "scale": "-",
-    "stuck": "s",
-    "dropout": "s",
-    "actuator": "-",
-}
-_MAGNITUDE_NAMES = {"bias": "|bias|", "drift": "|rate|", "spike": "amplitude",
-                    "noise": "noise level", "scale": "|gain − 1|", "stuck": "stuck for",
-                    "dropout": "dropped for", "actuator": "1 − η"}
+    **{k.name: k.unit for k in KINDS.values()}, "actuator": "-"}
+_MAGNITUDE_NAMES = {**{k.name: k.magnitude_name for k in KINDS.values()}, "actuator": "1 − η"}
 
 
 def magnitude_unit(kind: str, cls: str | None = None) -> str:
@@ -291,7 +315,7 @@ def identifiable(f: SensorFault, schedule: FaultSchedule | None = None,
         if g is f or g.kind != "noise" or g.channel != f.channel:
             continue
         if g.start < t1 and (g.end is None or g.end > t0):
-            sig = g.sigma if g.sigma is not None else g.level * float(scales[i])
+            sig = noise_sigma(g, float(scales[i]))
             var += sig * sig
     if var == 0.0:
         return True
@@ -323,7 +347,7 @@ def sample_sensor_fault(rng: np.random.Generator, env: Envelope) -> SensorFault:
 
 
 def sample_actuator_fault(rng: np.random.Generator, env: Envelope) -> ActuatorFault:
-    side = ("left", "right")[int(rng.integers(2))]
+    side = SIDES[int(rng.integers(len(SIDES)))]
     return ActuatorFault(side=side, eta=_u(rng, env.eta), start=round(_u(rng, env.onset), 3),
                          ramp=_u(rng, env.ramp))
 

@@ -292,9 +292,9 @@ def _sensor_from_dict(where: str, d) -> SensorFault:
     if not isinstance(d, dict):
         raise FaultScheduleError(f"{where}: expected a table, got {d!r}")
     kind = d.get("kind")
-    if kind not in SENSOR_KINDS:
+    if kind not in KINDS:
         raise FaultScheduleError(
-            f"{where}.kind: expected one of {sorted(SENSOR_KINDS)!r}, got {kind!r}")
+            f"{where}.kind: expected one of {sorted(KINDS)!r}, got {kind!r}")
     channel = d.get("channel")
     if channel not in CHANNELS:
         raise FaultScheduleError(

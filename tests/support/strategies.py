@@ -13,8 +13,8 @@ sampler (``hil.campaign.envelopes.sample_case``)::
         ...
 
 * :func:`sensor_faults` / :func:`actuator_faults` / :func:`fault_schedules`: every sensor
-  fault kind of ``hil.sim.faults.SENSOR_KINDS`` on every channel (restrict with ``kinds`` /
-  ``channels``), with onset times, lengths and magnitudes;
+  fault kind of the fault table ``hil.sim.faults.KINDS`` on every channel (restrict with
+  ``kinds`` / ``channels``), with onset times, lengths and magnitudes, the envelope's ranges;
 * :func:`trajectories` (circle radius and speed, figure-eight scale), :func:`initial_poses`
   (an offset from the reference's start pose), :func:`seeds`;
 * :func:`cases`: a whole ``hil.campaign.cases.Case``;
@@ -31,7 +31,7 @@ from hypothesis import strategies as st
 
 from firmware_model.interface import CHANNELS
 from hil.campaign.envelopes import Envelope, channel_class, get_envelope, offset_pose
-from hil.sim.faults import ActuatorFault, FaultSchedule, SensorFault
+from hil.sim.faults import KINDS, SIDES, ActuatorFault, FaultSchedule, SensorFault
 from hil.sim.trajectories import Circle, FigureEight
 
 __all__ = ["sensor_faults", "actuator_faults", "fault_schedules", "trajectories",
@@ -72,7 +72,7 @@ def sensor_faults(draw, envelope: str | Envelope = "stress", kinds=None, channel
 @st.composite
 def actuator_faults(draw, envelope: str | Envelope = "stress"):
     env = get_envelope(envelope)
-    return ActuatorFault(side=draw(st.sampled_from(("left", "right"))),
+    return ActuatorFault(side=draw(st.sampled_from(SIDES)),
                          eta=draw(_float(env.eta)), start=draw(_times(env.onset)),
                          ramp=draw(_float(env.ramp)))
 
@@ -178,7 +178,5 @@ def bus_fault_schedules(draw, t_range=(0.5, 4.0), max_faults: int = 3):
     return BusFaultSchedule.from_dict({"bus": out}, load_codec().by_name)
 
 
-#: every (kind, channel) pair, for coverage checks
-ALL_SENSOR_PAIRS = tuple((k, c) for k in
-                         ("noise", "bias", "drift", "stuck", "dropout", "spike", "scale")
-                         for c in CHANNELS)
+#: every (kind, channel) pair of the fault table, for coverage checks
+ALL_SENSOR_PAIRS = tuple((k, c) for k in KINDS for c in CHANNELS)
