@@ -1,5 +1,8 @@
 """Figures in the style of the paper's figures 4 and 7: x-y trajectory against the reference,
-position error and heading error over time, one line per controller.
+position error and heading error over time, one line per controller (``plot_tracking``); the
+estimates of a run (``plot_estimates``); a HIL run with its faults and the controller's mode
+(``plot_hil``, ``write_outputs``); the demo's η̂ and S7-1200 budget figures (``plot_eta_hat``,
+``plot_budget``).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from hil.can.logs import write_metrics
 from hil.can.nodes import Mode
 from hil.sim.metrics import heading_error, position_error
 
-__all__ = ["plot_tracking", "plot_hil", "write_outputs"]
+__all__ = ["plot_tracking", "plot_hil", "write_outputs", "plot_eta_hat", "plot_budget"]
 
 COLORS = {"ftc": "tab:red", "ftc-fixed": "tab:orange", "ekf": "tab:purple",
           "pid": "tab:blue", "smc": "tab:green"}
@@ -261,3 +264,82 @@ def write_outputs(result, log_path: str | Path) -> dict:
     metrics = write_metrics(stem.with_name(stem.name + ".metrics.json"), result.summary())
     png = plot_hil(result, stem.with_name(stem.name + ".png"))
     return {"log": str(base), "metrics": str(metrics), "plot": str(png)}
+
+
+def plot_eta_hat(run, path: str | Path, window_start: float) -> Path:
+    """The actuator efficiency η̂ a controller estimated (``trace.estimates``) against the
+    plant's true η, per side, with the window its mean is taken over shaded
+    (``window_start`` to the end: ``hil.report.demo_steps.eta_window``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr = run.trace
+    est = tr.estimates
+    fig, ax = plt.subplots(figsize=(10, 3.8))
+    for j, (side, col) in enumerate((("left", "tab:blue"), ("right", "tab:red"))):
+        ax.plot(tr.t, tr.eta[:, j], "--", color=col, lw=1, label=f"η {side} (plant)")
+        if f"eta_hat_{j}" in est:
+            ax.plot(tr.t, est[f"eta_hat_{j}"], color=col, lw=0.9, label=f"η̂ {side} (PLC)")
+    lo = window_start
+    ax.axvspan(lo, float(tr.t[-1]), color="grey", alpha=0.12, lw=0,
+               label=f"η̂ mean window {lo:g}-{float(tr.t[-1]):g} s")
+    ax.set(xlabel="t [s]", ylabel="efficiency [-]", ylim=(0, 1.15),
+           title=f"{run.scenario}: actuator efficiency estimated by {run.controller} over CAN, "
+                 f"seed {run.seed}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, ncol=5, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_budget(budget: dict, path: str | Path) -> Path:
+    """The program's scan time as one stacked bar, a segment per block, against the limit
+    for the whole program (the limit applies to the total, not to a block); the REAL profile
+    build's total below it when known."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    blocks = budget["blocks"]
+    limit = 100 * budget["max_share"]
+    total = 100 * budget["share_of_period"]
+    real = budget.get("real_share_of_period")
+    fig, ax = plt.subplots(figsize=(10, 3.2 + 0.12 * len(blocks)))
+    bar = f"{budget.get('target_name', 'S7-1200')} (DINT)"
+    left = 0.0
+    cmap = plt.get_cmap("tab20")
+    for i, blk in enumerate(blocks):
+        w = 100 * blk["share_of_period"]
+        ax.barh([bar], [w], left=left, color=cmap(i % 20), edgecolor="white", lw=0.6,
+                label=f"{blk['name']}: {w:.1f} %")
+        if w >= 4.0:
+            ax.text(left + w / 2, 0, blk["name"], ha="center", va="center", fontsize=7,
+                    rotation=90 if w < 9 else 0)
+        left += w
+    ax.text(max(left, limit) + 0.8, 0, f"total {total:.1f} %", va="center", fontsize=9,
+            fontweight="bold")
+    if real is not None:
+        ax.barh(["REAL profile build"], [100 * real], color="tab:grey", label=None)
+        ax.text(max(100 * real, limit) + 0.8, 1, f"total {100 * real:.1f} %", va="center",
+                fontsize=9, fontweight="bold")
+    ax.axvline(limit, color="k", ls="--", lw=1.2)
+    ax.text(limit, 1.0, f"limit {limit:.0f} %", va="bottom", ha="center", fontsize=8,
+            transform=ax.get_xaxis_transform())
+    ax.set_xlim(0, max(100.0, 1.08 * max(left, 100 * (real or 0))))
+    ax.invert_yaxis()
+    ax.set(xlabel=f"share of the {budget['period_ms']:g} ms scan period [%]")
+    ax.set_title(f"S7-1200 scan time of the program: {total:.1f} % of {budget['period_ms']:g} ms "
+                 f"({'within' if total <= limit else 'over'} the {limit:.0f} % limit); "
+                 "one segment per block", fontsize=10, pad=18)
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
+              ncol=1 if len(blocks) <= 12 else 2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
