@@ -236,7 +236,7 @@ LINE = '\n[trajectory]\ntype = "line"\n'
 @pytest.mark.parametrize("text,pattern", [
     ('colour = "red"' + LINE,
      r"^yard\.toml\.colour: unknown field \(fields: \['description', 'duration', 'faults', "
-     r"'initial_pose', 'name', 'trajectory', 'window'\]\)$"),
+     r"'ground', 'initial_pose', 'name', 'trajectory', 'window'\]\)$"),
     ('name = "x"\n', r"^yard\.toml\.trajectory: required$"),
     ('[trajectory]\ntype = "spiral"\n',
      r"^yard\.toml\.trajectory\.type: expected one of \['circle', 'figure_eight', 'line', "

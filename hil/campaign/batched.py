@@ -137,7 +137,7 @@ def _run_one_batch(cases: list[Case], progress=None) -> list[Verdict]:
 
     t0 = time.perf_counter()
     res = run_batch([c.scenario() for c in cases], cases[0].controller,
-                    [c.seed for c in cases], observer=observer)
+                    [c.seed for c in cases], observer=observer, plant=cases[0].plant)
     wall = (time.perf_counter() - t0) / len(cases)
     red = holder["red"]
     out = _verdicts(cases, res, red, DEFAULT.vehicle.tau_max, T, wall)
@@ -155,13 +155,13 @@ def _run_one_batch(cases: list[Case], progress=None) -> list[Verdict]:
 def evaluate_batched(cases: list[Case], batch_size: int = BATCH_SIZE,
                      progress=None) -> list[Verdict]:
     """Every case's verdict, fixed-point cases in batches of up to ``batch_size`` (grouped by
-    controller and duration, in case order); sorted by case index. ``progress(done, total)``
+    controller, duration and plant, in case order); sorted by case index. ``progress(done, total)``
     during and after each batch (``done`` may be fractional inside a batch)."""
-    groups: dict[tuple[str, float], list[Case]] = {}
+    groups: dict[tuple[str, float, str], list[Case]] = {}
     singles: list[Case] = []
     for c in cases:
         if c.controller.endswith("-fixed"):
-            groups.setdefault((c.controller, c.duration), []).append(c)
+            groups.setdefault((c.controller, c.duration, c.plant), []).append(c)
         else:
             singles.append(c)
     col = Collector(len(cases), progress)

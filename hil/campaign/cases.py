@@ -114,6 +114,10 @@ class Case:
     seed: int
     duration: float
     envelope: str = "stress"
+    #: the simulated vehicle (``hil.sim.plants``: "paper" or "truth"); part of the case, so
+    #: of its dict, its verdict and its replay command (``tmv-ftc campaign`` defaults to
+    #: ``DEFAULT_PLANT``, the API to the design model, as ``hil.sim.runner.run``)
+    plant: str = "paper"
 
     @property
     def schedule(self) -> FaultSchedule:
@@ -300,7 +304,7 @@ def evaluate(case: Case, controller=None) -> Verdict:
     ctrl = controller if controller is not None else make_controller(case.controller)
     probe = _Probe(ctrl)
     try:
-        res = run(case.scenario(), probe, seed=case.seed)
+        res = run(case.scenario(), probe, seed=case.seed, plant=case.plant)
     except Exception as exc:  # noqa: BLE001 - "nothing raises" is a property
         props["no_raise"] = False
         return Verdict(case, {k: v for k, v in props.items() if k in wanted},
@@ -334,8 +338,9 @@ def evaluate(case: Case, controller=None) -> Verdict:
 
 # -- building campaigns -----------------------------------------------------------------------
 def random_cases(n: int, seed: int, envelope: str | Envelope, controllers,
-                 duration: float | None = None) -> list[Case]:
-    """n random cases per controller (the same n scenarios for every controller)."""
+                 duration: float | None = None, plant: str = "paper") -> list[Case]:
+    """n random cases per controller (the same n scenarios for every controller), on
+    ``plant``."""
     env = get_envelope(envelope)
     dur = env.duration if duration is None else float(duration)
     cases = []
@@ -343,18 +348,19 @@ def random_cases(n: int, seed: int, envelope: str | Envelope, controllers,
         traj, pose, sched, run_seed = sample_case(seed, i, env)
         for c in controllers:
             cases.append(Case(len(cases), c, traj.to_dict(), pose, sched.to_dict(), run_seed,
-                              dur, env.name))
+                              dur, env.name, plant))
     return cases
 
 
 def file_cases(path, seed: int, controllers, envelope: str = "stress",
-               scenario: str = "E1", duration: float | None = None) -> list[Case]:
+               scenario: str = "E1", duration: float | None = None,
+               plant: str = "paper") -> list[Case]:
     """The schedule of a fault file on a named scenario, one case per controller."""
     sc = get_scenario(scenario)
     sched = FaultSchedule.load(path)
     dur = sc.duration if duration is None else float(duration)
     return [Case(k, c, sc.trajectory.to_dict(), sc.initial_pose, sched.to_dict(), seed, dur,
-                 envelope) for k, c in enumerate(controllers)]
+                 envelope, plant) for k, c in enumerate(controllers)]
 
 
 class Collector:
@@ -486,7 +492,7 @@ def write_worst_cases(verdicts: list[Verdict], out: str | Path, worst: int = 5) 
             "description": f"{c.envelope} case {c.index}, controller {c.controller}",
             "trajectory": c.trajectory, "faults": {"file": ff.name}}))
         cmd = (f"tmv-ftc simulate --scenario {sf} --faults {ff} --controller {c.controller} "
-               f"--seed {c.seed} --json")
+               f"--seed {c.seed} --plant {c.plant} --json")
         written.append({"rank": k, "index": c.index, "controller": c.controller,
                         "seed": c.seed, "faults": str(ff), "scenario": str(sf),
                         "replay": cmd, "max_pos_err_ss_m": v.metrics.get("max_pos_err_ss_m")})

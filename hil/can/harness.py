@@ -81,6 +81,9 @@ class HilConfig:
     nodes: frozenset | None = None
     #: seconds the plant side waits for the TORQUE_CMD answering a SYNC (lockstep)
     sync_timeout: float = 1.0
+    #: the simulated vehicle (``hil.sim.plants``): "paper" (the design model, as
+    #: ``hil.sim.runner.run``) or "truth"; ``tmv-ftc hil`` defaults to ``DEFAULT_PLANT``
+    plant: str = "paper"
 
 
 @dataclass
@@ -387,7 +390,8 @@ class _Run:
         if channel is None:
             channel = f"tmv-hil-{next(_RUN_IDS)}-{id(config):x}" \
                 if config.interface == "virtual" else "vcan0"
-        self.plant = PlantNode(codec, scenario, controller.name, seed, params, safety)
+        self.plant = PlantNode(codec, scenario, controller.name, seed, params, safety,
+                               config.plant)
         self.planner = PlannerNode(codec, scenario.trajectory)
         self.operator = OperatorNode(codec, config.acks)
         if config.nodes is None or "controller" in config.nodes:

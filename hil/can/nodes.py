@@ -40,7 +40,7 @@ from hil.can.e2e import (
     is_good,
     protect,
 )
-from hil.sim.plant import Plant
+from hil.sim.plants import make_plant, truth_of
 from hil.sim.sensors import SensorSuite
 
 __all__ = ["SafetyConfig", "Mode", "Receiver", "PlannerNode", "PlantNode", "ControllerNode",
@@ -260,7 +260,8 @@ class OperatorNode:
 
 
 class PlantNode:
-    """The truth plant at its fine step, the sensors with their faults, the drive.
+    """The simulated vehicle at its fine step, the sensors with their faults, the drive.
+    ``plant``: which model (``hil.sim.plants``: "paper", the design model, or "truth").
 
     ``publish(t)`` samples the sensors on the true state (period start) and queues
     GNSS_POS, GNSS_HEAD and WHEEL_ENC; ``substep(t)`` applies the latest VALID torque through
@@ -270,10 +271,11 @@ class PlantNode:
     """
 
     def __init__(self, codec: Codec, scenario, controller_name: str, seed: int, params,
-                 safety: SafetyConfig):
+                 safety: SafetyConfig, plant: str = "paper"):
         self.params = params
         self.faults = scenario.faults_for(controller_name)
-        self.plant = Plant(params, (*scenario.initial_pose, 0.0, 0.0, 0.0))
+        self.plant = make_plant(plant, params, (*scenario.initial_pose, 0.0, 0.0, 0.0),
+                                truth_of(scenario))
         self.sensors = SensorSuite(params, self.faults, scenario.channel_scales(params), seed)
         self.out = Outbox(codec, "PLANT")
         self.rx = Receiver(codec, periodic=("TORQUE_CMD",), period=params.timing.controller_period,
@@ -336,9 +338,7 @@ class PlantNode:
             tau = (0.0, 0.0)
         else:
             tau = self.tau
-        eff = self.plant.actuator.apply(tau[0], tau[1], self.eta[0], self.eta[1])
-        self.plant.advance(eff[0], eff[1], 1)
-        return eff
+        return self.plant.step_command(tau[0], tau[1], self.eta[0], self.eta[1], 1)
 
 
 class ControllerNode:

@@ -45,6 +45,7 @@ def add_parser(sub) -> None:
     c.add_argument("--force", action="store_true",
                    help="write into an --out directory that holds other files (they are kept)")
     c.add_argument("--worst", type=V.count(0), default=5)
+    V.add_plant_option(c)
     c.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     c.set_defaults(func=run)
 
@@ -103,9 +104,10 @@ def run(args) -> int:
     out_dir, ctrls = validate(args)
     if args.faults:
         cases = file_cases(args.faults, args.seed, ctrls, args.envelope, args.scenario,
-                           args.duration)
+                           args.duration, plant=args.plant)
     else:
-        cases = random_cases(args.random, args.seed, args.envelope, ctrls, args.duration)
+        cases = random_cases(args.random, args.seed, args.envelope, ctrls, args.duration,
+                             plant=args.plant)
     t0 = time.perf_counter()
     if args.json:
         verdicts = run_campaign(cases, args.workers, args.executor, args.scheduler,
@@ -121,7 +123,8 @@ def run(args) -> int:
     wall = time.perf_counter() - t0
     summary = summarise(verdicts, args.worst)
     label = _label(args)
-    extra = {"wall_time_s": round(wall, 3), "envelope": args.envelope, "seed": args.seed}
+    extra = {"wall_time_s": round(wall, 3), "envelope": args.envelope, "seed": args.seed,
+             "plant": args.plant}
     if out_dir is not None:
         out = out_dir.root
         for k in range(1, min(args.worst, len(verdicts)) + 1):  # claimed before written
@@ -150,8 +153,8 @@ def run(args) -> int:
 
 def _label(args) -> str:
     if args.faults:
-        return f"--faults {args.faults} on {args.scenario}, seed {args.seed}"
-    return f"--random {args.random} --seed {args.seed}"
+        return f"--faults {args.faults} on {args.scenario}, seed {args.seed}, {args.plant} plant"
+    return f"--random {args.random} --seed {args.seed}, {args.plant} plant"
 
 
 def print_summary(summary: dict, extra: dict, label: str, ctrls, envelope: str, wall: float,

@@ -44,6 +44,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     d.add_argument("--workers", type=V.count(1, V.MAX_WORKERS), default=None,
                    help="processes for the HIL runs (default: min(2, CPUs))")
     d.add_argument("--json", action="store_true", help="print one JSON object")
+    V.add_plant_option(d, note="The HIL runs' vehicle")
     d.set_defaults(func=run)
     return d
 
@@ -78,7 +79,7 @@ def run(args) -> int:
     out = validate(args)
     cfg = DemoConfig(out=out, quick=args.quick, scenario=args.scenario,
                      params_file=args.params, seed=args.seed, workers=workers,
-                     force=args.force)
+                     force=args.force, plant=args.plant)
     res = run_demo(cfg)
     if args.json:
         print(json.dumps(res.to_json(), default=str))
@@ -110,7 +111,8 @@ def run(args) -> int:
                       f"{b['memory_bytes']} B of {b['memory_budget_bytes']} B; "
                       f"{100 * b['share_of_period']:.1f} % of the scan (limit "
                       f"{100 * b['max_share']:.0f} %): {verdict} budget")
-    show("hil", f"HIL {res.info['scenario']}, lockstep over the virtual bus")
+    show("hil", f"HIL {res.info['scenario']}, lockstep over the virtual bus, "
+                f"{res.info.get('plant', 'paper')} plant")
     show("bus", "bus statistics")
     head, rows = tables["summary"]
     t = Table(title=f"tmv-ftc demo: {'all checks passed' if res.ok else 'FAILED'} "

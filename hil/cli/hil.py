@@ -61,6 +61,7 @@ def add_parser(subparsers):
     h.add_argument("--log", default=None, help="CAN log (.asc, .blf, .log); also writes "
                    "<log>.metrics.json and <log>.png")
     h.add_argument("--json", action="store_true", help="print one JSON object")
+    V.add_plant_option(h)
     add_node_arguments(h)  # --nodes, --sync-timeout, --idle-timeout, --controller-clock
     h.set_defaults(func=run)
     return h
@@ -100,13 +101,14 @@ def run(args) -> int:
     duration = scenario.duration if args.duration is None else args.duration
     channel = check_inputs(args, duration, faults)
     config = HilConfig(interface=args.interface, channel=channel, mode=args.mode,
-                       bus_faults=faults, acks=tuple(args.ack), log=args.log)
+                       bus_faults=faults, acks=tuple(args.ack), log=args.log, plant=args.plant)
     try:
         res = run_hil(scenario, ctrl, seed=args.seed, duration=args.duration, config=config)
     except (can.CanError, OSError, ImportError) as exc:
         raise UsageError(f"the HIL run on interface {args.interface!r} channel "
                          f"{channel!r} failed: {exc}") from None
     summary = res.summary()
+    summary["plant"] = args.plant
     summary["gain_source"] = getattr(ctrl, "gain_source", "defaults")
     summary.update(estimate_summary(res.run, ctrl))
     if args.log:
@@ -115,7 +117,7 @@ def run(args) -> int:
         print(json.dumps(summary, default=float))
     else:
         print_table([summary], SIM_COLUMNS, title=f"HIL {scenario.name} ({args.mode}, "
-                    f"{args.interface})")
+                    f"{args.interface}, {args.plant} plant)")
         print(f"frames sent {summary['frames_sent']}, received {summary['frames_received']}, "
               f"dropped {summary['frames_dropped']}; E2E errors {summary['e2e_errors']}; "
               f"malformed {sum(summary['malformed'].values())}; safe state "

@@ -155,7 +155,8 @@ def _plant_cli(args, nodes) -> int:
         except BusFaultError as exc:
             raise UsageError(str(exc)) from None
     config = HilConfig(interface=args.interface, channel=args.channel, mode=args.mode,
-                       bus_faults=faults, acks=tuple(args.ack), log=args.log)
+                       bus_faults=faults, acks=tuple(args.ack), log=args.log,
+                       plant=getattr(args, "plant", "paper"))
     config.nodes = nodes
     config.sync_timeout = args.sync_timeout
     name = args.controller
@@ -174,6 +175,7 @@ def _plant_cli(args, nodes) -> int:
     for line in summary.get("bus_errors", {}).get("messages", []):
         print(f"tmv-ftc: warning: {line}", file=sys.stderr)
     summary["gain_source"] = "external"
+    summary["plant"] = config.plant
     summary["nodes"] = sorted(nodes)
     if args.log:
         summary["outputs"] = write_outputs(res, args.log)
@@ -181,7 +183,8 @@ def _plant_cli(args, nodes) -> int:
         print(json.dumps(summary, default=float))
     else:
         print_table([summary], SIM_COLUMNS, title=f"HIL {scenario.name} plant side "
-                    f"({args.mode}, {args.interface}), controller on the bus")
+                    f"({args.mode}, {args.interface}, {config.plant} plant), controller on "
+                    "the bus")
         s = summary["sync"]
         print(f"SYNC sent {s['sent']}, answered {s['answered']}, timeouts {s['timeouts']}; "
               f"frames sent {summary['frames_sent']}, received {summary['frames_received']}; "

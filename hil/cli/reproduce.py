@@ -18,6 +18,7 @@ HELP = ("run the paper's experiments for every controller and seed; write a resu
 def add_parser(sub):
     from firmware_model.controllers import BASE_CONTROLLERS
     from hil.cli import validation as V
+    from hil.sim.plants import PLANTS
     from hil.sim.scenarios import SCENARIOS
 
     r = sub.add_parser(NAME, help=HELP)
@@ -28,6 +29,9 @@ def add_parser(sub):
     r.add_argument("--out", default=None, help="directory for results.md/json and figures")
     r.add_argument("--workers", type=V.count(1, V.MAX_WORKERS), default=1)
     r.add_argument("--no-figures", action="store_true")
+    r.add_argument("--plant", default="both", choices=("both", *PLANTS),
+                   help="the simulated vehicle: both (default: a table per plant), paper (the "
+                   "design model) or truth (docs/model.md)")
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=run)
     return r
@@ -37,6 +41,7 @@ def run(args) -> int:
     from firmware_model.controllers import CONTROLLERS
     from hil.report.outputs import check_output_dir
     from hil.report.reproduce import reproduce  # lazy: the process pool and matplotlib
+    from hil.sim.plants import PLANTS
     from hil.sim.scenarios import SCENARIOS
 
     scenarios = split_names(args.scenarios, SCENARIOS, "scenario")
@@ -48,7 +53,8 @@ def run(args) -> int:
     prog, update = progress_bar("reproduce")
     with prog:
         result = reproduce(scenarios, controllers, list(range(args.seeds)), out=args.out,
-                           workers=args.workers, progress=update, figures=not args.no_figures)
+                           workers=args.workers, progress=update, figures=not args.no_figures,
+                           plants=tuple(PLANTS) if args.plant == "both" else (args.plant,))
     if args.json:
         print(json.dumps(result["summary"]))
     else:
@@ -57,7 +63,9 @@ def run(args) -> int:
                 "RMS e_p [m] {window}"), ("max_heading_err_ss_rad_worst",
                 "max e_θ [deg] {window}", math.degrees),
                 ("settling_time_s_worst", "settle [s]"), ("paper", "paper max e_p [m]")]
-        print_table(result["summary"], cols, title=f"worst over seeds 0..{args.seeds - 1}")
+        for p in result["plants"]:  # a table per plant
+            print_table([r for r in result["summary"] if r["plant"] == p], cols,
+                        title=f"{p} plant: worst over seeds 0..{args.seeds - 1}")
         if args.out:
             print(f"written: {args.out}/results.md, results.json, *_tracking.png")
     return 0

@@ -27,6 +27,7 @@ def add_parser(sub):
                    help=f"override [s], > 0 and <= {V.MAX_DURATION_S:g}")
     s.add_argument("--faults", help="fault schedule file (.toml/.json) replacing the "
                    "scenario's faults")
+    V.add_plant_option(s)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", type=V.output_file(".png", ".pdf", ".svg", option="--plot"),
                    help="save the trajectory/error figure (.png, .pdf or .svg)")
@@ -41,8 +42,9 @@ def run(args) -> int:
     from hil.sim.metrics import estimate_summary
 
     scenario, ctrl = validate_run(args.scenario, args.controller, args.faults, args.duration)
-    res = runner.run(scenario, ctrl, seed=args.seed, duration=args.duration)
+    res = runner.run(scenario, ctrl, seed=args.seed, duration=args.duration, plant=args.plant)
     summary = res.summary()
+    summary["plant"] = args.plant
     summary["gain_source"] = getattr(ctrl, "gain_source", "defaults")
     summary.update(estimate_summary(res, ctrl))
     if args.trace:
@@ -56,7 +58,8 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(summary, allow_nan=False))
     else:
-        print_table([summary], SIM_COLUMNS, title=f"{scenario.name}: {scenario.description}")
+        print_table([summary], SIM_COLUMNS, title=f"{scenario.name}: {scenario.description} "
+                    f"({args.plant} plant)")
         if args.plot:
             print(f"plot: {args.plot}")
         if args.trace:

@@ -43,7 +43,7 @@ __all__ = ["ValidationError", "MAX_DURATION_S", "MAX_SEED", "MAX_SEEDS", "MAX_CA
            "MAX_WORKERS", "PERIOD_MS_RANGE", "seed",
            "count", "duration", "period_ms", "positive_finite", "output_file", "choice",
            "check_output_file", "check_vehicle", "check_fixed_point", "check_committed",
-           "committed_data_files"]
+           "committed_data_files", "add_plant_option"]
 
 MAX_SEED = 2**32 - 1
 #: Upper bounds of the counts (each a decision: far beyond any use, below where the lists a
@@ -263,3 +263,17 @@ def check_committed(path, write: bool, command: str, option: str = "--out") -> N
             raise ValidationError(
                 f"{command} would overwrite the committed data file {str(f)!r}; pass --write "
                 f"to replace it, or {option} FILE to write elsewhere")
+
+
+def add_plant_option(parser, default: str | None = None, note: str = "") -> None:
+    """``--plant paper|truth`` (``hil.sim.plants.PLANTS``; argparse refuses another name with
+    exit 2 before any work). ``default``: ``DEFAULT_PLANT`` (the truth plant) unless given;
+    ``note`` ends the help (why this command's default is what it is)."""
+    from hil.sim.plants import DEFAULT_PLANT, PLANTS
+
+    default = DEFAULT_PLANT if default is None else default
+    parser.add_argument("--plant", default=default, choices=tuple(PLANTS),
+                        help="the simulated vehicle: paper (the paper's model, the design "
+                        "model the controllers come from) or truth (turning resistance, "
+                        f"traction and motor limits, docs/model.md); default {default}"
+                        + (f". {note}" if note else ""))

@@ -96,6 +96,8 @@ class DemoConfig:
     #: write into an ``out`` that holds files the demo did not write (they are kept;
     #: ``hil.report.outputs``)
     force: bool = False
+    #: the simulated vehicle of the HIL runs (``hil.sim.plants``; issue 19: the truth plant)
+    plant: str = "truth"
 
 
 @dataclass
@@ -257,7 +259,7 @@ def _prepare(cfg: DemoConfig, progress: _Progress) -> _Run:
         duration = min(duration, scenario.duration)
     res.info = {"version": version(), "scenario": scenario.name,
                 "scenario_description": scenario.description,
-                "paper_result": scenario.paper_result, "seed": cfg.seed,
+                "paper_result": scenario.paper_result, "seed": cfg.seed, "plant": cfg.plant,
                 "params_file": cfg.params_file, "params_hash": params_hash(params),
                 "hil_duration_s": duration if duration is not None else scenario.duration,
                 "testbench_cycles": cycles, "mode": "quick" if cfg.quick else "full",
@@ -303,7 +305,8 @@ def _start_hil(run: _Run) -> None:
     run.t_hil = time.perf_counter()
     for name in cfg.controllers:
         run.futures[name] = run.pool.submit(hil_job, name, cfg.scenario, run.params,
-                                            str(run.gains_path), run.duration, cfg.seed)
+                                            str(run.gains_path), run.duration, cfg.seed,
+                                            cfg.plant)
 
 
 def _codegen_step(run: _Run) -> None:

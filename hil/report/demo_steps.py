@@ -90,14 +90,14 @@ def eta_window(t) -> float:
 
 
 def hil_job(controller: str, scenario: str, params, gains_path: str | None,
-            duration: float | None, seed: int) -> dict:
+            duration: float | None, seed: int, plant: str = "paper") -> dict:
     """One lockstep HIL run over the virtual bus (runs in a worker process)."""
     t0 = time.perf_counter()
 
     gs = load_gains(gains_path, params) if gains_path and controller == "ftc-fixed" else None
     ctrl = make_hil_controller(controller, params, gs)
     res = run_hil(resolve_scenario(scenario), ctrl, seed=seed, params=params, duration=duration,
-                  config=HilConfig(interface="virtual", mode="lockstep"))
+                  config=HilConfig(interface="virtual", mode="lockstep", plant=plant))
     summary = res.summary()
     summary["gain_source"] = getattr(ctrl, "gain_source", "defaults")
     summary["gains_hash"] = getattr(ctrl, "gains_hash", None)

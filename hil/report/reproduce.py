@@ -2,7 +2,9 @@
 Markdown and JSON, and figures in the style of the paper's figures 4, 7 and 9.
 
 Runs are independent and deterministic (each takes its seed), so they can go to a process
-pool; the table is the same whatever the worker count.
+pool; the table is the same whatever the worker count. Each plant (``hil.sim.plants``: the
+paper's design model and the truth plant) gets a table of its own; the figures of a plant
+other than ``paper`` carry its name (``E3_truth_tracking.png``).
 """
 
 from __future__ import annotations
@@ -47,17 +49,20 @@ PAPER = {
 }
 
 
-def run_one(job: tuple[str, str, int]) -> dict:
-    """One run's summary: the tracking metrics plus the estimate summary (eta_hat, flags)."""
+def run_one(job: tuple) -> dict:
+    """One run's summary: the tracking metrics plus the estimate summary (eta_hat, flags).
+    ``job``: (scenario, controller, seed) on the paper plant, or (..., plant)."""
     return _run(job)[0]
 
 
-def _run(job: tuple[str, str, int], keep: bool = False):
+def _run(job: tuple, keep: bool = False):
     """(summary, RunResult if ``keep`` else None) of one grid point."""
-    scenario, controller, seed = job
+    scenario, controller, seed = job[:3]
+    plant = job[3] if len(job) > 3 else "paper"
     ctrl = make_controller(controller)
-    res = run(get_scenario(scenario), ctrl, seed=seed)
-    return {**res.summary(), **estimate_summary(res, ctrl)}, (res if keep else None)
+    res = run(get_scenario(scenario), ctrl, seed=seed, plant=plant)
+    return ({"plant": plant, **res.summary(), **estimate_summary(res, ctrl)},
+            (res if keep else None))
 
 
 def _run_keep(job_keep):
@@ -65,9 +70,11 @@ def _run_keep(job_keep):
 
 
 def reproduce(scenarios, controllers, seeds, out: Path | None = None, workers: int = 1,
-              progress=None, figures: bool = True) -> dict:
-    """Run the grid, aggregate over seeds, write results.{json,md} and figures into ``out``."""
-    jobs = [(s, c, k) for s in scenarios for c in controllers for k in seeds]
+              progress=None, figures: bool = True, plants=("paper",)) -> dict:
+    """Run the grid on each of ``plants``, aggregate over seeds, write results.{json,md}
+    (a table per plant) and figures into ``out``."""
+    plants = tuple(plants)
+    jobs = [(s, c, k, p) for p in plants for s in scenarios for c in controllers for k in seeds]
     # the first seed's runs are kept (traces included) for the figures, not run twice
     work = [(job, figures and out is not None and job[2] == seeds[0]) for job in jobs]
     rows: list[dict] = []
@@ -89,23 +96,28 @@ def reproduce(scenarios, controllers, seeds, out: Path | None = None, workers: i
         if pool is not None:
             pool.shutdown()
     summary = aggregate(rows)
-    result = {"seeds": list(seeds), "runs": rows, "summary": summary,
+    result = {"seeds": list(seeds), "plants": list(plants), "runs": rows, "summary": summary,
               "convergence_bounds": convergence_bounds(rows)}
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "results.json").write_text(json.dumps(result, indent=1) + "\n")
-        (out / "results.md").write_text(results_markdown(summary, seeds) + "\n\n"
+        tables = [(f"## {p} plant\n\n" if len(plants) > 1 else "")
+                  + results_markdown([r for r in summary if r["plant"] == p], seeds, p)
+                  for p in plants]
+        (out / "results.md").write_text("\n\n".join(tables) + "\n\n"
                                         + bounds_markdown(result["convergence_bounds"])
                                         + "\n")
         if figures:
-            for s in scenarios:
-                runs = [kept[(s, c, seeds[0])] for c in controllers]
-                plot_tracking(runs, out / f"{s}_tracking.png",
-                              title=f"{s}: {get_scenario(s).description}")
-                for r in runs:
-                    if "eta_hat" in r.trace.estimates:
-                        plot_estimates(r, out / f"{s}_{r.controller}_estimates.png")
+            for p in plants:
+                tag = "" if p == "paper" else f"_{p}"
+                for s in scenarios:
+                    runs = [kept[(s, c, seeds[0], p)] for c in controllers]
+                    plot_tracking(runs, out / f"{s}{tag}_tracking.png",
+                                  title=f"{s}: {get_scenario(s).description} ({p} plant)")
+                    for r in runs:
+                        if "eta_hat" in r.trace.estimates:
+                            plot_estimates(r, out / f"{s}{tag}_{r.controller}_estimates.png")
     return result
 
 
@@ -133,8 +145,10 @@ def convergence_bounds(rows: list[dict]) -> list[dict]:
     MODEL.md §7) beside what was measured."""
     tg, og, eg = TrackingGains(), ObserverGains(), EfficiencyGains()
     conv = differentiator_convergence()
+    first = rows[0].get("plant", "paper") if rows else "paper"  # one plant's settling times
     ftc_settle = [r["settling_time_s"] for r in rows
-                  if r["controller"] == "ftc" and r["scenario"] in ("E1", "E2", "E3")]
+                  if r["controller"] == "ftc" and r["scenario"] in ("E1", "E2", "E3")
+                  and r.get("plant", "paper") == first]
     items = [
         ("fixed-time differentiator, first layer", 4.5, 5.0,
          f"E1 reference from zero: X {conv['x']:.2f} s, Y {conv['y']:.2f} s (paper ≈ 0.04 s)"),
@@ -162,18 +176,19 @@ def bounds_markdown(bounds: list[dict]) -> str:
 
 
 def aggregate(rows: list[dict]) -> list[dict]:
-    """Per (scenario, controller): worst and mean over seeds of each metric."""
-    groups: dict[tuple[str, str], list[dict]] = {}
+    """Per (plant, scenario, controller): worst and mean over seeds of each metric."""
+    groups: dict[tuple[str, str, str], list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["scenario"], r["controller"]), []).append(r)
+        groups.setdefault((r.get("plant", "paper"), r["scenario"], r["controller"]),
+                          []).append(r)
     out = []
-    for (s, c), rs in groups.items():
+    for (p, s, c), rs in groups.items():
         mx = np.array([r["max_pos_err_ss_m"] for r in rs])
         rms = np.array([r["rms_pos_err_ss_m"] for r in rs])
         hd = np.array([r["max_heading_err_ss_rad"] for r in rs])
         settle = [r["settling_time_s"] for r in rs]
         out.append({
-            "scenario": s, "controller": c, "n": len(rs),
+            "plant": p, "scenario": s, "controller": c, "n": len(rs),
             "max_pos_err_ss_m_worst": float(mx.max()), "max_pos_err_ss_m_mean": float(mx.mean()),
             "rms_pos_err_ss_m_worst": float(rms.max()), "rms_pos_err_ss_m_mean": float(rms.mean()),
             "max_heading_err_ss_rad_worst": float(hd.max()),
@@ -186,7 +201,7 @@ def aggregate(rows: list[dict]) -> list[dict]:
     return out
 
 
-def results_markdown(summary: list[dict], seeds) -> str:
+def results_markdown(summary: list[dict], seeds, plant: str = "paper") -> str:
     """The results table. The heading error is in degrees (for people; ``results.json``
     keeps radians, ``*_rad``); the metric window is the runs' own (``window_s``)."""
     def f(v, nd=3):
@@ -197,8 +212,8 @@ def results_markdown(summary: list[dict], seeds) -> str:
            else "steady window per scenario (window_s in results.json)" if wins
            else "steady window 30–120 s")
     lines = [
-        f"Seeds {list(seeds)}; true plant state; {win}; worst over seeds (mean in brackets). "
-        "Heading errors in degrees.",
+        f"The {plant} plant; seeds {list(seeds)}; true plant state; {win}; worst over seeds "
+        "(mean in brackets). Heading errors in degrees.",
         "",
         "| scenario | controller | max e_p [m] | RMS e_p [m] | max e_θ [deg] | settling [s] "
         "| max e_p incl. start [m] | paper (max e_p) [m] |",

@@ -24,6 +24,7 @@ from firmware_model.programs.controller import site_label
 from firmware_model.programs.process_image import BatchedInputStage
 from hil.sim.faults import batched_eta
 from hil.sim.metrics import error_metrics, heading_error_of, position_error_xy, steady_window
+from hil.sim.plant import BatchedPlant  # noqa: F401 - re-exported (tests, old callers)
 from hil.sim.plants import make_batched_plant, truth_of
 from hil.sim.sensors import BatchedSensors
 from hil.sim.trajectories import BatchedReference

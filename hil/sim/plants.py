@@ -11,6 +11,8 @@ interface: ``x`` (the 8-state), ``step_command(tau_L, tau_R, eta_L, eta_R, n)``.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from firmware_model.errors import UserError
@@ -18,7 +20,8 @@ from firmware_model.params import Params
 from hil.sim.plant import BatchedPlant, Plant
 from hil.sim.truth import TRUTH, BatchedTruthPlant, TruthParams, TruthPlant
 
-__all__ = ["PLANTS", "DEFAULT_PLANT", "make_plant", "make_batched_plant", "check_plant"]
+__all__ = ["PLANTS", "DEFAULT_PLANT", "make_plant", "make_batched_plant", "check_plant",
+           "truth_of"]
 
 #: name -> (scalar class, batched class)
 PLANTS = {"paper": (Plant, BatchedPlant), "truth": (TruthPlant, BatchedTruthPlant)}
@@ -42,3 +45,12 @@ def make_batched_plant(kind: str, params: Params, x0: np.ndarray, truth: TruthPa
     """B scenarios' plants of ``kind`` from the initial states ``x0`` (B, 8)."""
     cls = PLANTS[check_plant(kind)][1]
     return cls(params, x0, truth) if kind == "truth" else cls(params, x0)
+
+
+def truth_of(scenario, truth: TruthParams = TRUTH) -> TruthParams:
+    """The truth plant's parameters for ``scenario``: ``truth`` with the scenario's ground
+    (``Scenario.ground``, a file's ``ground`` table); ``truth`` itself when it has none."""
+    ground = getattr(scenario, "ground", None)
+    if ground is None or ground == truth.ground or not (ground.patches or ground.slope_x):
+        return truth
+    return replace(truth, ground=ground)

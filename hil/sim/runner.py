@@ -18,7 +18,7 @@ import numpy as np
 from firmware_model.interface import Controller, Reference
 from firmware_model.params import DEFAULT, Params
 from hil.sim.metrics import error_metrics, heading_error, position_error, steady_window
-from hil.sim.plants import make_plant
+from hil.sim.plants import make_plant, truth_of
 from hil.sim.scenarios import Scenario
 from hil.sim.sensors import SensorSuite
 
@@ -92,7 +92,8 @@ def run(scenario: Scenario, controller: Controller, seed: int = 0,
     duration = scenario.duration if duration is None else duration
     N = int(round(duration / T)) + 1
     faults = scenario.faults_for(controller.name)
-    plant = make_plant(plant, params, (*scenario.initial_pose, 0.0, 0.0, 0.0))
+    plant = make_plant(plant, params, (*scenario.initial_pose, 0.0, 0.0, 0.0),
+                       truth_of(scenario))
     sensors = SensorSuite(params, faults, scenario.channel_scales(params), seed)
     traj = scenario.trajectory
     controller.reset()

@@ -29,6 +29,7 @@ from firmware_model.params import DEFAULT, Params
 from firmware_model.programs.process_image import ENC_RANGE, POS_RANGE
 from hil.sim.faults import ActuatorFault, FaultSchedule, FaultScheduleError, paper_noise
 from hil.sim.trajectories import Circle, FigureEight, Trajectory, from_dict
+from hil.sim.truth import Ground
 
 __all__ = ["Scenario", "SCENARIOS", "get_scenario", "load_scenario", "resolve_scenario",
            "ScenarioError", "check_reference", "SPEED_MAX", "TURN_RATE_MAX", "MAX_DURATION_S"]
@@ -64,6 +65,9 @@ class Scenario:
     description: str = ""
     #: What the paper reports for this experiment (text, for tables).
     paper_result: str = ""
+    #: Ground variation for the truth plant (``hil.sim.truth.Ground``; a file's ``ground``
+    #: table); the paper plant has none and ignores it.
+    ground: Ground = field(default_factory=Ground)
 
     def channel_scales(self, params: Params = DEFAULT) -> tuple[float, float, float, float, float]:
         """The scale each channel's "level" noise refers to (MODEL.md §6)."""
@@ -205,6 +209,9 @@ def load_scenario(path: str | Path) -> Scenario:
         speed = 1.0
         [faults]                      # same tables as a fault schedule file ...
         file = "faults.toml"          # ... or a schedule file, relative to this file
+        [ground]                      # truth plant only (hil.sim.truth.Ground)
+        slope_x = 0.05                # grade [rad] along +X
+        patches = [{x0 = 5, x1 = 15, y0 = -5, y1 = 5, mu_scale = 0.5}]
     """
     path = Path(path)
     try:
@@ -223,7 +230,7 @@ def load_scenario(path: str | Path) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: expected a table, got {type(data).__name__}")
     allowed = {"name", "duration", "initial_pose", "window", "trajectory", "faults",
-               "description"}
+               "description", "ground"}
     for key in data:
         if key not in allowed:
             raise ScenarioError(f"{where}.{key}: unknown field (fields: {sorted(allowed)!r})")
@@ -271,10 +278,15 @@ def load_scenario(path: str | Path) -> Scenario:
     if not duration <= MAX_DURATION_S:
         raise ScenarioError(f"{where}.duration: expected at most {MAX_DURATION_S:g} s, "
                             f"got {duration!r}")
+    try:
+        ground = Ground.from_dict(data["ground"], f"{where}.ground") if "ground" in data \
+            else Ground()
+    except UserError as exc:
+        raise ScenarioError(str(exc)) from None
     scenario = Scenario(name=str(data.get("name", path.stem)), trajectory=traj,
                         initial_pose=tuple(float(v) for v in pose), faults=faults,
                         duration=float(duration), window=(float(window[0]), float(window[1])),
-                        description=str(data.get("description", "")))
+                        description=str(data.get("description", "")), ground=ground)
     check_reference(scenario)
     return scenario
 
