@@ -53,7 +53,7 @@ from hil.can.nodes import (
 from hil.can.nodes import percentiles as _percentiles
 from hil.can.remote import ExternalController
 from hil.sim.metrics import tracking_metrics
-from hil.sim.runner import RunResult, Trace, steady_window
+from hil.sim.runner import RunResult, Trace, TraceRecorder, steady_window
 
 __all__ = ["HilConfig", "HilResult", "run_hil", "QuantisedController", "Inbox", "open_bus"]
 
@@ -322,26 +322,14 @@ class _Clock:
                 "notifier_errors": inbox.errors}
 
 
-class _Record:
-    """The trace of a run, one row per controller period (``hil.sim.runner.Trace``), and the
-    controller mode of each scan (``HilResult.modes``)."""
+class _Record(TraceRecorder):
+    """The trace of a run, one row per controller period (``hil.sim.runner.TraceRecorder``),
+    and the controller mode of each scan (``HilResult.modes``)."""
 
     def __init__(self, N: int, T: float, controller, plant):
-        self.t = np.arange(N) * T
-        self.state = np.empty((N, 8))
-        self.ref = np.empty((N, 2))
-        self.ref_heading = np.empty(N)
-        self.meas = np.empty((N, 5))
-        self.valid = np.empty((N, 5), dtype=bool)
-        self.counts = np.empty((N, 2), dtype=np.int64)
-        self.tau_cmd = np.empty((N, 2))
-        self.tau_eff = np.empty((N, 2))
-        self.eta = np.empty((N, 2))
-        self.slip = np.empty((N, 2))
+        super().__init__(N, T, controller)
         self.modes = np.empty(N, dtype=np.int8)
-        self.est_rows: list[dict] = []
         self.controller = controller
-        self.record_est = bool(controller.estimates())
         self.k_speed = 1.0 / plant.sensors.counts_per_speed
 
     def end_of_period(self, k: int, ctrl, plant, m, u) -> None:
@@ -359,16 +347,8 @@ class _Record:
             self.est_rows.append(ctrl.est or self.controller.estimates())
 
     def trace(self) -> Trace:
-        estimates = {}
-        if self.est_rows:
-            for key in self.est_rows[0]:
-                try:
-                    estimates[key] = np.asarray([row[key] for row in self.est_rows],
-                                                dtype=float)
-                except (KeyError, ValueError, TypeError):
-                    pass
-        return Trace(self.t, self.state, self.ref, self.ref_heading, self.meas, self.valid,
-                     self.counts, self.tau_cmd, self.tau_eff, self.eta, self.slip, estimates)
+        # a remote or ST controller's estimate rows may be ragged: keep what stacks
+        return super().trace(lenient=True)
 
 
 class _Run:

@@ -22,7 +22,7 @@ from hil.sim.plants import make_plant, truth_of
 from hil.sim.scenarios import Scenario
 from hil.sim.sensors import SensorSuite
 
-__all__ = ["Trace", "RunResult", "run", "steady_window"]
+__all__ = ["Trace", "TraceRecorder", "RunResult", "run", "steady_window"]
 
 
 @dataclass
@@ -64,6 +64,42 @@ class Trace:
             np.savez_compressed(path, **arrays)
 
 
+class TraceRecorder:
+    """A :class:`Trace` being written, one row per controller period: its arrays preallocated
+    for ``N`` periods (``t`` filled in), the controller's estimate rows, and :meth:`trace` at the
+    end. The busless runner and the HIL harness (``hil.can.harness``) both record through it."""
+
+    def __init__(self, N: int, T: float, controller: Controller):
+        self.t = np.arange(N) * T
+        self.state = np.empty((N, 8))
+        self.ref = np.empty((N, 2))
+        self.ref_heading = np.empty(N)
+        self.meas = np.empty((N, 5))
+        self.valid = np.empty((N, 5), dtype=bool)
+        self.counts = np.empty((N, 2), dtype=np.int64)
+        self.tau_cmd = np.empty((N, 2))
+        self.tau_eff = np.empty((N, 2))
+        self.eta = np.empty((N, 2))
+        self.slip = np.empty((N, 2))
+        self.est_rows: list[dict] = []
+        self.record_est = bool(controller.estimates())
+
+    def trace(self, lenient: bool = False) -> Trace:
+        """The trace; ``lenient``: an estimate that does not stack into a float array (a key
+        missing from a row, a ragged value) is left out instead of raising."""
+        estimates = {}
+        if self.est_rows:
+            for key in self.est_rows[0]:
+                try:
+                    estimates[key] = np.asarray([row[key] for row in self.est_rows],
+                                                dtype=float)
+                except (KeyError, ValueError, TypeError):
+                    if not lenient:
+                        raise
+        return Trace(self.t, self.state, self.ref, self.ref_heading, self.meas, self.valid,
+                     self.counts, self.tau_cmd, self.tau_eff, self.eta, self.slip, estimates)
+
+
 @dataclass
 class RunResult:
     scenario: str
@@ -99,50 +135,33 @@ def run(scenario: Scenario, controller: Controller, seed: int = 0,
     controller.reset()
     k_speed = 1.0 / sensors.counts_per_speed
 
-    t = np.arange(N) * T
-    state = np.empty((N, 8))
-    ref = np.empty((N, 2))
-    ref_heading = np.empty(N)
-    meas = np.empty((N, 5))
-    valid = np.empty((N, 5), dtype=bool)
-    counts = np.empty((N, 2), dtype=np.int64)
-    tau_cmd = np.empty((N, 2))
-    tau_eff = np.empty((N, 2))
-    eta = np.empty((N, 2))
-    slip = np.empty((N, 2))
-    est_rows: list[dict] = []
-    record_est = bool(controller.estimates())
+    rec = TraceRecorder(N, T, controller)
 
     for k in range(N):
         tk = k * T
         x = plant.x
-        state[k] = x
+        rec.state[k] = x
         m = sensors.sample(tk, x)
         xr, yr, dxr, dyr, _, _ = traj.pva(tk)
-        ref[k] = (xr, yr)
-        ref_heading[k] = math.atan2(dyr, dxr)
-        meas[k] = (m.x, m.y, m.theta, m.count_l * k_speed, m.count_r * k_speed)
-        valid[k] = m.valid
-        counts[k] = (m.count_l, m.count_r)
+        rec.ref[k] = (xr, yr)
+        rec.ref_heading[k] = math.atan2(dyr, dxr)
+        rec.meas[k] = (m.x, m.y, m.theta, m.count_l * k_speed, m.count_r * k_speed)
+        rec.valid[k] = m.valid
+        rec.counts[k] = (m.count_l, m.count_r)
         u = controller.step(m, Reference(xr, yr))
-        tau_cmd[k] = u
+        rec.tau_cmd[k] = u
         e = faults.eta(tk)
-        eta[k] = e
-        tau_eff[k] = plant.step_command(u[0], u[1], e[0], e[1], n_sub)
-        slip[k] = plant.slip
-        if record_est:
-            est_rows.append(controller.estimates())
+        rec.eta[k] = e
+        rec.tau_eff[k] = plant.step_command(u[0], u[1], e[0], e[1], n_sub)
+        rec.slip[k] = plant.slip
+        if rec.record_est:
+            rec.est_rows.append(controller.estimates())
         if progress is not None and k % 500 == 0:
             progress(k, N)
 
-    estimates = {}
-    if est_rows:
-        for key in est_rows[0]:
-            estimates[key] = np.asarray([row[key] for row in est_rows], dtype=float)
-    trace = Trace(t, state, ref, ref_heading, meas, valid, counts, tau_cmd, tau_eff, eta,
-                  slip, estimates)
-    window = steady_window(scenario.window, float(t[-1]))
-    metrics = error_metrics(t, position_error(state, ref), heading_error(state, ref_heading),
-                            window)
+    trace = rec.trace()
+    window = steady_window(scenario.window, float(trace.t[-1]))
+    metrics = error_metrics(trace.t, position_error(trace.state, trace.ref),
+                            heading_error(trace.state, trace.ref_heading), window)
     return RunResult(scenario.name, controller.name, seed, trace, metrics,
                      time.perf_counter() - t_wall)
