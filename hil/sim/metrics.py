@@ -17,7 +17,7 @@ import numpy as np
 __all__ = ["SETTLE_THRESHOLD_M", "position_error", "heading_error", "position_error_xy",
            "heading_error_of", "steady_window", "settling_time", "error_metrics",
            "tracking_metrics", "estimate_summary", "ONSET_WINDOW_S", "fault_onsets",
-           "torque_rate"]
+           "torque_rate", "feasible_error_metrics"]
 
 SETTLE_THRESHOLD_M = 0.1
 
@@ -154,3 +154,21 @@ def torque_rate(t, tau, onsets=(), window: float = ONSET_WINDOW_S) -> dict:
         return {"mean_dtau_Nm": 0.0, "max_dtau_Nm": 0.0, "n_steps": 0}
     return {"mean_dtau_Nm": float(np.mean(d)), "max_dtau_Nm": float(np.max(d)),
             "n_steps": int(len(d))}
+
+
+def feasible_error_metrics(t, e, feasible, window) -> dict:
+    """Max and RMS of the position error ``e`` over the samples of the steady ``window`` at
+    which ``feasible`` (same shape as ``t``; ``hil.sim.feasibility.feasible_mask``) holds:
+    the issue 19 targets of E3/E4 on the truth plant, "over their feasible parts".
+    ``feasible_share``: the fraction of the window's samples counted (0: both None)."""
+    t, e = np.asarray(t, dtype=float), np.asarray(e, dtype=float)
+    w = (t >= window[0] - 1e-9) & (t <= window[1] + 1e-9)
+    m = w & np.asarray(feasible, dtype=bool)
+    n = int(np.count_nonzero(m))
+    share = n / max(1, int(np.count_nonzero(w)))
+    if n == 0:
+        return {"max_pos_err_feasible_m": None, "rms_pos_err_feasible_m": None,
+                "feasible_share": share}
+    return {"max_pos_err_feasible_m": float(np.max(e[m])),
+            "rms_pos_err_feasible_m": float(np.sqrt(np.mean(e[m] ** 2))),
+            "feasible_share": share}
