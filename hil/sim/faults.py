@@ -503,7 +503,23 @@ def _window_mask(ts, start, end, cols, B: int):
     return m
 
 
-class _OpSlot:
+class _WindowSlot:
+    """Slot s of one channel for one effect: the s-th such fault of each scenario, active for
+    start[j] <= t < end[j] (start inf: scenario j has no fault in this slot); the ``invalid``
+    kinds use it as it is."""
+
+    def __init__(self, B: int):
+        self.start = np.full(B, math.inf)
+        self.end = np.full(B, math.inf)
+
+    def mask(self, ts, cols=None):
+        """bool (len(ts), B): where the fault of column j is active (only the ``cols``)."""
+        if cols is None:
+            cols = np.flatnonzero(self.start < math.inf)
+        return _window_mask(ts, self.start, self.end, cols, len(self.start))
+
+
+class _OpSlot(_WindowSlot):
     """Slot s of one channel: the s-th ``gain`` or ``add`` fault of each scenario.
 
     Per block of steps (``prepare``; rows = steps, columns = scenarios): ``Ms`` where the
@@ -514,8 +530,7 @@ class _OpSlot:
     """
 
     def __init__(self, B: int):
-        self.start = np.full(B, math.inf)   # inf: no fault in this slot (never active)
-        self.end = np.full(B, math.inf)
+        super().__init__(B)
         self.param = np.zeros(B)            # the gain, or a constant addend
         self.effect = np.zeros(B, dtype=np.int8)   # 0 none, 1 gain, 2 add, 3 random add
         self.timed: dict[int, SensorFault] = {}    # columns whose addend depends on t
@@ -534,14 +549,13 @@ class _OpSlot:
     def prepare(self, ts) -> None:
         """The deterministic part of a block (times ts); the random part is written into
         ``Ad`` / ``Ma`` by the injector, then ``seal``."""
-        B = len(self.effect)
         if self.any_scale:
-            self.Ms = _window_mask(ts, self.start, self.end, self.scale_cols, B)
+            self.Ms = self.mask(ts, self.scale_cols)
             self.any_ms = self.Ms.any(axis=1).tolist()
         if self.any_add:
-            self.Ma = _window_mask(ts, self.start, self.end, self.det_cols, B)
+            self.Ma = self.mask(ts, self.det_cols)
             if not self.const_addend:
-                self.Ad = np.zeros((len(ts), B))
+                self.Ad = np.zeros((len(ts), len(self.effect)))
                 self.Ad[:, self.const_cols] = self.param[self.const_cols]
                 for j, f in self.timed.items():
                     self.Ad[:, j] = KINDS[f.kind].addend(f, ts)
@@ -551,10 +565,12 @@ class _OpSlot:
             self.any_ma = self.Ma.any(axis=1).tolist()
 
 
-class _HoldSlot:
+class _HoldSlot(_WindowSlot):
+    """Slot s of one channel's ``hold`` faults: the value held (``value`` where the fault
+    gives one, else the value read at onset) while the slot's fault is active."""
+
     def __init__(self, B: int):
-        self.start = np.full(B, math.inf)
-        self.end = np.full(B, math.inf)
+        super().__init__(B)
         self.value = np.zeros(B)
         self.has_value = np.zeros(B, dtype=bool)
 
@@ -565,16 +581,8 @@ class _HoldSlot:
         self.hval = np.zeros(B)
 
     def prepare(self, ts) -> None:
-        B = len(self.start)
-        self.act = _window_mask(ts, self.start, self.end, np.flatnonzero(self.start < math.inf),
-                                B)
+        self.act = self.mask(ts)
         self.any_act = self.act.any(axis=1).tolist()
-
-
-class _WindowSlot:
-    def __init__(self, B: int):
-        self.start = np.full(B, math.inf)
-        self.end = np.full(B, math.inf)
 
 
 class _Draw:
@@ -693,7 +701,7 @@ class BatchedFaultInjector:
             if self._drops[i]:
                 on = np.zeros((rows, B), dtype=bool)
                 for d in self._drops[i]:
-                    on |= _window_mask(ts, d.start, d.end, np.flatnonzero(d.start < math.inf), B)
+                    on |= d.mask(ts)
                 self._drop[i] = (~on, on.any(axis=1).tolist())
         for j in self._random_scenarios:
             plan = self._plans[j]
