@@ -23,11 +23,10 @@ keeps it in its output directory.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
-import tomllib
 from pathlib import Path
 
+from firmware_model.datafile import read_data
 from firmware_model.errors import UserError
 from firmware_model.params import DEFAULT, Params
 
@@ -115,20 +114,6 @@ def params_from_dict(data: dict, where: str = "<params>", base: Params = DEFAULT
 
 def load_params(path: str | Path, base: Params = DEFAULT) -> Params:
     """The parameter set of an override file (.toml, or .json)."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ParamsFileError(f"{path}: cannot read the parameter file "
-                              f"({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise ParamsFileError(f"{path}: not a UTF-8 text file (byte {exc.start}: "
-                              f"{exc.reason})") from None
-    try:
-        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ParamsFileError(f"{path}: not valid {path.suffix[1:] or 'toml'}: {exc}") from None
-    except RecursionError:
-        raise ParamsFileError(f"{path}: nested too deeply") from None
-    return params_from_dict(data, where=str(path), base=base)
+    data = read_data(path, ParamsFileError, "the parameter file")
+    return params_from_dict(data, where=str(Path(path)), base=base)
 

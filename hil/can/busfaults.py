@@ -24,12 +24,11 @@ A bad file gets a ``BusFaultError`` that names the field.
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from firmware_model.datafile import read_data
 from firmware_model.errors import UserError
 
 __all__ = ["BUS_KINDS", "BusFaultError", "BusFault", "BusFaultSchedule"]
@@ -156,19 +155,5 @@ class BusFaultSchedule:
     @classmethod
     def load(cls, path: str | Path, messages) -> BusFaultSchedule:
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise BusFaultError(f"{path}: cannot read bus fault schedule "
-                                f"({exc.strerror or exc})") from exc
-        except UnicodeDecodeError as exc:  # issue 16: found by tests/test_cli_fuzz.py
-            raise BusFaultError(f"{path}: not a UTF-8 text file (byte {exc.start}: "
-                                f"{exc.reason})") from None
-        try:
-            data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-        except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise BusFaultError(f"{path}: not valid {path.suffix[1:] or 'toml'}: {exc}") \
-                from exc
-        except RecursionError:
-            raise BusFaultError(f"{path}: nested too deeply") from None
+        data = read_data(path, BusFaultError, "bus fault schedule")
         return cls.from_dict(data, messages, where=path.name)

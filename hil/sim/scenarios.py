@@ -18,12 +18,11 @@ theta, the peak fault-free wheel speed for Omega_L and Omega_R.
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from firmware_model.datafile import read_data
 from firmware_model.errors import UserError
 from firmware_model.params import DEFAULT, Params
 from firmware_model.programs.process_image import ENC_RANGE, POS_RANGE
@@ -214,18 +213,7 @@ def load_scenario(path: str | Path) -> Scenario:
         patches = [{x0 = 5, x1 = 15, y0 = -5, y1 = 5, mu_scale = 0.5}]
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario ({exc.strerror or exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}: "
-                            f"{exc.reason})") from None
-    except RecursionError:
-        raise ScenarioError(f"{path}: nested too deeply") from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(f"{path}: not valid {path.suffix[1:] or 'toml'}: {exc}") from exc
+    data = read_data(path, ScenarioError, "scenario")
     where = path.name
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: expected a table, got {type(data).__name__}")
