@@ -88,11 +88,13 @@ class EfficiencyObserver:
         return (b11 * u[0] * eL + b12 * u[1] * eR + d_a[0],
                 b21 * u[0] * eL + b22 * u[1] * eR + d_a[1])
 
-    def step(self, r, u) -> tuple[float, float]:
+    def step(self, r, u, hold=(False, False)) -> tuple[float, float]:
         """One period with the actuated-row acceleration residual r = (r_v, r_omega) against
         the drift, and the torques u applied over the last period. Returns eta_hat (L, R);
         ``self.transfer`` is B_u (eta_hat+ - eta_hat), the acceleration that the new eta_hat
-        now explains (the caller removes it from d_hat)."""
+        now explains (the caller removes it from d_hat). ``hold``: the sides whose estimate
+        is held this period besides |u_i| < u_hold (the caller's judgement that the torque
+        deficit is not evidence of an efficiency loss, docs/ftc.md §3)."""
         g = self.g
         (b11, b12), (b21, b22) = self.B
         # B_u = B_a diag(u)
@@ -112,7 +114,7 @@ class EfficiencyObserver:
         a = self.T / (g.t_filter + self.T)
         s = g.delta_scale
         for i, c in enumerate((c0, c1)):
-            if abs(u[i]) < g.u_hold:
+            if abs(u[i]) < g.u_hold or hold[i]:
                 continue
             self.delta[i] += a * (c - self.delta[i])
             d = self.delta[i]

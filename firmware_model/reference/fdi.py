@@ -10,10 +10,19 @@ predict, MODEL.md §4) is compared with an online estimate of its own noise leve
   ``sigma_floor`` (so quantisation and a perfect model do not make the test hair-trigger).
   During the first ``t_warmup`` seconds nothing is tested and the differences are not clipped,
   so the estimate settles at whatever noise the sensors really have (5 % or fault-free);
-* a channel *alarms* when |r| > k_sigma * sigma_hat + margin for ``n_confirm`` consecutive
+* a channel *alarms* when its *jump* j = r - b, the residual against its own slow baseline b
+  (the residual low-passed with time constant ``t_base``, frozen while the channel is
+  pending), satisfies |j| > k_sigma * sigma_hat + margin for ``n_confirm`` consecutive
   samples; the caller latches the flag and records the first time (``ftc.FTC``) — the operator
-  acknowledges faults, as a PLC's diagnostic buffer does;
-* samples that are not new (GNSS dropout, a slower GNSS rate) are not tested.
+  acknowledges faults, as a PLC's diagnostic buffer does. Decision (docs/ftc.md §4, "what a
+  flag needs"): a model error (turning resistance, traction saturation, an actuator loss
+  that eta_hat has not yet identified) makes the a-priori residual *grow* at the rate of the
+  estimate's velocity error, which the baseline follows; only a change faster than any
+  torque can produce within ``n_confirm`` samples is evidence of a sensor fault;
+* samples that are not new (GNSS dropout, a slower GNSS rate) are not tested; a channel in
+  ``hold`` (the caller's judgement that the actuators explain its residual: a wheel at high
+  torque) is not tested either; its baseline follows the residual and its noise estimate
+  goes on (a larger sigma_hat only makes the test less sensitive).
 
 Identifiable with this sensor set (MODEL.md §3, §7), and therefore the only things tested:
 abrupt changes of a GNSS channel (steps, stuck values that disagree with the model-predicted
@@ -38,6 +47,8 @@ class ResidualTestGains:
     t_noise: float = 2.0
     t_warmup: float = 1.0
     clip: float = 3.0
+    #: Time constant [s] of the residual baseline b (the jump test: j = r - b).
+    t_base: float = 1.0
 
 
 class ResidualTest:
@@ -55,6 +66,8 @@ class ResidualTest:
         self.var = [f * f for f in self.floor]
         self.prev = [None] * self.n
         self.count = [0] * self.n
+        self.base = [0.0] * self.n
+        self.jump = [0.0] * self.n
         self.t = 0.0
 
     def sigma(self, i: int) -> float:
@@ -63,30 +76,39 @@ class ResidualTest:
     def threshold(self, i: int) -> float:
         return self.g.k_sigma * self.sigma(i) + self.margin[i]
 
-    def update(self, residual, new) -> list[bool]:
-        """Test one sample per channel; returns the channels that alarm *now* (confirmed)."""
+    def update(self, residual, new, hold=None) -> list[bool]:
+        """Test one sample per channel; returns the channels that alarm *now* (confirmed).
+        ``self.jump`` holds each tested channel's j = r - b of this sample. ``hold``: the
+        channels the actuators explain this sample (not tested)."""
         g = self.g
         warm = self.t < g.t_warmup
         a = self.period / ((0.2 if warm else 1.0) * g.t_noise + self.period)
+        a_b = self.period / (g.t_base + self.period)
         self.t += self.period
         fired = [False] * self.n
         for i in range(self.n):
             if not new[i]:
                 continue
             r = residual[i]
+            held = hold is not None and hold[i]
             if self.prev[i] is not None:
                 d2 = 0.5 * (r - self.prev[i]) ** 2
                 if not warm:
                     d2 = min(d2, g.clip * g.clip * self.var[i])
                 self.var[i] += a * (d2 - self.var[i])
             self.prev[i] = r
-            if warm:
+            j = r - self.base[i]
+            self.jump[i] = j
+            if warm or held:
+                self.base[i] += a_b * j
+                self.count[i] = 0
                 continue
-            if abs(r) > self.threshold(i):
+            if abs(j) > self.threshold(i):
                 self.count[i] += 1
                 if self.count[i] >= g.n_confirm:
                     fired[i] = True
                     self.count[i] = 0
             else:
                 self.count[i] = 0
+                self.base[i] += a_b * j
         return fired

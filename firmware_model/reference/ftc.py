@@ -40,7 +40,16 @@ from firmware_model.reference.fdi import ResidualTest, ResidualTestGains
 from firmware_model.reference.observers import ObserverGains, ObserverHierarchy
 from firmware_model.reference.tracking import TrackingGains, TrackingLaw
 
-__all__ = ["FTCGains", "FTC"]
+__all__ = ["FTCGains", "FTC", "MODE_NORMAL", "MODE_DEGRADED", "MODE_STOP", "pose_observable"]
+
+#: The controller's mode (``FTC.mode``, CTRL_STATUS FTC_MODE, the program's STATUS bits 7-8).
+MODE_NORMAL, MODE_DEGRADED, MODE_STOP = 0, 1, 2
+
+
+def pose_observable(faulty) -> bool:
+    """Is the pose observable with the channels not isolated? Not when GNSS position (x or y)
+    and the heading are both isolated, nor when both wheels are (docs/ftc.md §4)."""
+    return not (((faulty[0] or faulty[1]) and faulty[2]) or (faulty[3] and faulty[4]))
 
 
 @dataclass(frozen=True)
@@ -49,6 +58,9 @@ class FTCGains(TrackingGains):
     #: slip_margin is declared faulty (the slip model of the plant stays below 0.05).
     slip_envelope: float = 0.08
     slip_margin: float = 0.5
+    #: ... plus slip_torque [rad/s per N m] x the side's low-passed |torque command|: the
+    #: slip grows with the traction force (docs/ftc.md §4, "what a flag needs").
+    slip_torque: float = 0.2
     #: Residual test noise floors (the fault-free sensors: GNSS sigma, one encoder pulse per
     #: period / sqrt(12) plus slip) and margins per channel.
     fdi_floor: tuple[float, float, float, float, float] = (0.0125, 0.0125, 0.003, 0.15, 0.15)
@@ -66,6 +78,25 @@ class FTCGains(TrackingGains):
     #: arrives quantised, as over CAN: docs/firmware.md) but is not at its limit on average
     #: still lets the tests arm.
     arm_torque_filter: float = 0.2
+    #: Time constant [s] of the residual baseline of the jump test (``fdi``).
+    fdi_t_base: float = 0.05
+    #: A wheel channel is not judged while its side's torque command |u|, low-passed as
+    #: for the arming (arm_torque_filter), exceeds wheel_trust_torque [N m] (the applied
+    #: torque eta |u| is at most that), and for
+    #: wheel_hold_time [s] after: the track may slip or spin there, which its encoder reads
+    #: correctly, and f_w takes seconds to follow the slip back (docs/ftc.md §4, "what a
+    #: flag needs").
+    wheel_trust_torque: float = 24.0
+    wheel_hold_time: float = 3.0
+    #: Stuck-encoder plausibility (torque against speed): a wheel reading unchanged for
+    #: stuck_scans new samples while the side's low-passed applied torque has moved by more
+    #: than stuck_torque [N m] since the reading froze.
+    stuck_scans: int = 30
+    stuck_torque: float = 8.0
+    #: Controlled stop [s]: once the isolated channels leave the pose unobservable (GNSS
+    #: position with the heading, or both wheels), the desired speed and yaw rate decay to 0
+    #: with this time constant.
+    stop_time: float = 1.0
 
 
 @dataclass
@@ -107,7 +138,8 @@ class FTC(Controller):
         self.track = TrackingLaw(self.params, self.gains)
         g = self.gains
         self.fdi = ResidualTest(g.fdi_floor, g.fdi_margin,
-                                ResidualTestGains(g.k_sigma, g.n_confirm), T)
+                                ResidualTestGains(g.k_sigma, g.n_confirm,
+                                                  t_base=g.fdi_t_base), T)
         self.reset()
 
     def reset(self) -> None:
@@ -124,11 +156,25 @@ class FTC(Controller):
         self.armed = False
         self._calm = 0.0
         self._u_f = [0.0, 0.0]
+        self._wheel_hold = [0.0, 0.0]
+        self._err = math.inf
+        self._stuck_n = [0, 0]
+        self._stuck_u0 = [0.0, 0.0]
+        self._u_eff_f = [0.0, 0.0]
+        self._y_prev = [None, None]
+        #: MODE_NORMAL, MODE_DEGRADED (a channel isolated, the pose still observable) or
+        #: MODE_STOP (the pose unobservable: controlled stop)
+        self.mode = MODE_NORMAL
+        self._stop_cmd = (0.0, 0.0)
 
     def _flag(self, i: int) -> None:
         if not self.faulty[i]:
             self.faulty[i] = True
             self.flag_times.setdefault(CHANNELS[i], round(self.k * self.period, 6))
+            if not pose_observable(self.faulty):
+                self.mode = MODE_STOP
+            elif self.mode == MODE_NORMAL:
+                self.mode = MODE_DEGRADED
 
     def step(self, meas: Measurement, ref: Reference) -> tuple[float, float]:
         self.k += 1
@@ -160,14 +206,30 @@ class FTC(Controller):
         else:
             f = nominal_rhs(self.params.vehicle, x, (0.0, 0.0))
             r = self.eff.residual_from_velocities(x[3], x[5], (f[3], f[5]))
-        self.eta = self.eff.step(r, self.u)
+        self.eta = self.eff.step(r, self.u, self._eta_hold(x))
         # what eta_hat now explains leaves d_hat, so the prediction is not counted twice
         obs.d[3] -= self.eff.transfer[0]
         obs.d[5] -= self.eff.transfer[1]
-        u = self.track.step(x, obs.d, self.eta, ref.x, ref.y)
+        if self.mode == MODE_STOP:
+            u = self._stop(x, obs.d)
+        else:
+            u = self.track.step(x, obs.d, self.eta, ref.x, ref.y)
         self.u = u
         self._update_arming(x, ref, u)
         return u
+
+    def _stop(self, x, d) -> tuple[float, float]:
+        """The controlled stop: the sliding-mode law on the last desired (v_d, omega_d),
+        decaying to 0 with ``stop_time`` (docs/ftc.md §4, "unobservable pose")."""
+        T = self.period
+        law = self.track.law
+        v_d, w_d = self.track.cmd
+        k = T / (self.gains.stop_time + T)
+        v_n, w_n = v_d - k * v_d, w_d - k * w_d
+        self.track.cmd = (v_n, w_n)
+        f = nominal_rhs(self.params.vehicle, x, (0.0, 0.0))
+        return law.step((x[3], x[5]), (v_n, w_n), ((v_n - v_d) / T, (w_n - w_d) / T),
+                        (f[3], f[5]), (d[3], d[5]), self.eta)
 
     def _update_arming(self, x, ref: Reference, u) -> None:
         g = self.gains
@@ -175,7 +237,8 @@ class FTC(Controller):
         a = self.period / (g.arm_torque_filter + self.period)
         for i in (0, 1):
             self._u_f[i] += a * (abs(u[i]) - self._u_f[i])
-        calm = (math.hypot(x[0] - ref.x, x[1] - ref.y) < g.arm_error
+        self._err = math.hypot(x[0] - ref.x, x[1] - ref.y)
+        calm = (self._err < g.arm_error
                 and self._u_f[0] < lim and self._u_f[1] < lim)
         self._calm = self._calm + self.period if calm else 0.0
         if not self.armed and self._calm >= g.arm_time:
@@ -193,14 +256,17 @@ class FTC(Controller):
         for j in (0, 1):
             C = obs.Cw[j]
             raw.append(y[3 + j] - (C[3] * x[3] + C[5] * x[5]) - obs.f_w[j])
-        fired = self.fdi.update(raw, valid)
+        hold = [False, False, False] + self._wheels_held()
+        fired = self.fdi.update(raw, valid, hold)
+        stuck = self._stuck_test(y, valid)
         if not self.armed:
             return
+        g = self.gains
         for i in range(5):
             pending = self.fdi.count[i] > 0
             if i < 3:
                 if fired[i]:
-                    obs.f_p[i] += raw[i]  # the jump is the fault: isolate it
+                    obs.f_p[i] += self.fdi.jump[i]  # the jump is the fault: isolate it
                     self._flag(i)
                     # the other pose channels confirm at the same time or not at all
                 elif pending:
@@ -208,11 +274,66 @@ class FTC(Controller):
             else:
                 j = i - 3
                 w = abs(y[i])
-                if fired[i] or abs(obs.f_w[j]) > self.gains.slip_envelope * w + \
-                        self.gains.slip_margin:
+                env = g.slip_envelope * w + g.slip_margin + g.slip_torque * self._u_f[j]
+                off = not hold[i] and abs(obs.f_w[j]) > env
+                if fired[i] or off or stuck[j]:
                     self._flag(i)
                 if self.faulty[i] or pending:
                     valid[i] = False  # replaced by its reconstruction C_w x_hat + f_w
+
+    def _eta_hold(self, x) -> tuple[bool, bool]:
+        """The sides whose efficiency estimate is held this period (docs/ftc.md §3, "what
+        eta may explain"): every side while a command is at its limit (low-passed, as the
+        arming judges it) or the vehicle is not tracking (the estimated position error above
+        ``arm_error``), and a side whose torque brakes its wheel (u Omega_hat < 0: the inner
+        track of a turn, where an unmodelled turning resistance reads as a weak motor)."""
+        lim = 0.98 * self.params.vehicle.tau_max
+        u = self.u
+        if self._u_f[0] >= lim or self._u_f[1] >= lim or self._err >= self.gains.arm_error:
+            return (True, True)
+        C = self.obs.Cw
+        return tuple(u[j] * (C[j][3] * x[3] + C[j][5] * x[5]) < 0.0 for j in (0, 1))
+
+    def _wheels_held(self) -> list[bool]:
+        """Per side: do the actuators explain the wheel's residual? While the side's torque
+        command, low-passed, exceeds ``wheel_trust_torque``, and for ``wheel_hold_time``
+        after, the track may slip or spin (traction saturation): the encoder then reads the
+        wheel correctly but says little about the ground speed (docs/ftc.md §4)."""
+        g = self.gains
+        out = []
+        for j in (0, 1):
+            if self._u_f[j] > g.wheel_trust_torque:
+                self._wheel_hold[j] = g.wheel_hold_time
+            else:
+                self._wheel_hold[j] = max(0.0, self._wheel_hold[j] - self.period)
+            out.append(self._wheel_hold[j] > 0.0)
+        return out
+
+    def _stuck_test(self, y, valid) -> list[bool]:
+        """Torque against speed (stuck encoder): a wheel reading that has not changed for
+        ``stuck_scans`` new samples while the side's applied torque, low-passed, has moved
+        by more than ``stuck_torque`` since it froze. A torque change of that size changes
+        the track force by stuck_torque / r = 160 N, which no friction holds once the
+        vehicle moves, and a healthy encoder's reading changes by one pulse (0.31 rad/s)
+        within a few scans (docs/ftc.md §4)."""
+        g = self.gains
+        lim = self.params.vehicle.tau_max
+        a = self.period / (g.arm_torque_filter + self.period)
+        out = [False, False]
+        for j in (0, 1):
+            self._u_eff_f[j] += a * (self.eta[j] * clip(self.u[j], -lim, lim)
+                                     - self._u_eff_f[j])
+            if not valid[3 + j]:
+                continue
+            if self._y_prev[j] is not None and y[3 + j] == self._y_prev[j]:
+                self._stuck_n[j] = min(self._stuck_n[j] + 1, g.stuck_scans)
+            else:
+                self._stuck_n[j] = 0
+                self._stuck_u0[j] = self._u_eff_f[j]
+            self._y_prev[j] = y[3 + j]
+            out[j] = (self._stuck_n[j] >= g.stuck_scans
+                      and abs(self._u_eff_f[j] - self._stuck_u0[j]) > g.stuck_torque)
+        return out
 
     def estimates(self):
         obs = self.obs
@@ -223,6 +344,7 @@ class FTC(Controller):
             "f_w": obs.f_w.copy(),
             "eta_hat": np.array(self.eta),
             "flags": np.array(self.faulty, dtype=float),
+            "mode": float(self.mode),
             "v_d": self.track.cmd[0],
             "omega_d": self.track.cmd[1],
             "ref_diff": np.array(self.track.ref_rates),
