@@ -13,9 +13,7 @@ SAFE_STOPPED (or, with ``--expect safe-stop``, one that did not end there).
 
 from __future__ import annotations
 
-import json
-
-from hil.cli.common import SIM_COLUMNS, UsageError, print_table
+from hil.cli.common import UsageError
 
 __all__ = ["NAME", "HELP", "add_parser", "run", "check_inputs", "probe_interface",
            "EXIT_SAFE_STATE", "EXIT_STATUS"]
@@ -73,13 +71,10 @@ def run(args) -> int:
     import can
 
     from firmware_model.params import DEFAULT
-    from hil.can.busfaults import BusFaultError, BusFaultSchedule
-    from hil.can.codec import load_codec
-    from hil.can.harness import HilConfig, run_hil
+    from hil.can.harness import run_hil
     from hil.can.logs import LOG_SUFFIXES
     from hil.can.remote import make_node_controller
-    from hil.cli.nodes import run_cli
-    from hil.report.plots import write_outputs
+    from hil.cli.nodes import bus_faults_of, hil_config, run_cli, show_run
     from hil.sim.metrics import estimate_summary
     from hil.sim.scenarios import resolve_scenario
 
@@ -92,16 +87,10 @@ def run(args) -> int:
         raise UsageError(f"--duration must be a positive number, got {args.duration!r}")
     if args.log and not args.log.endswith(LOG_SUFFIXES):
         raise UsageError(f"--log must end in one of {LOG_SUFFIXES!r}, got {args.log!r}")
-    faults = BusFaultSchedule()
-    if args.bus_faults:
-        try:
-            faults = BusFaultSchedule.load(args.bus_faults, load_codec().by_name)
-        except BusFaultError as exc:
-            raise UsageError(str(exc)) from None
+    faults = bus_faults_of(args)
     duration = scenario.duration if args.duration is None else args.duration
     channel = check_inputs(args, duration, faults)
-    config = HilConfig(interface=args.interface, channel=channel, mode=args.mode,
-                       bus_faults=faults, acks=tuple(args.ack), log=args.log, plant=args.plant)
+    config = hil_config(args, channel, faults)
     try:
         res = run_hil(scenario, ctrl, seed=args.seed, duration=args.duration, config=config)
     except (can.CanError, OSError, ImportError) as exc:
@@ -111,13 +100,8 @@ def run(args) -> int:
     summary["plant"] = args.plant
     summary["gain_source"] = getattr(ctrl, "gain_source", "defaults")
     summary.update(estimate_summary(res.run, ctrl))
-    if args.log:
-        summary["outputs"] = write_outputs(res, args.log)
-    if args.json:
-        print(json.dumps(summary, default=float))
-    else:
-        print_table([summary], SIM_COLUMNS, title=f"HIL {scenario.name} ({args.mode}, "
-                    f"{args.interface}, {args.plant} plant)")
+    if show_run(args, res, summary, f"HIL {scenario.name} ({args.mode}, {args.interface}, "
+                f"{args.plant} plant)"):
         print(f"frames sent {summary['frames_sent']}, received {summary['frames_received']}, "
               f"dropped {summary['frames_dropped']}; E2E errors {summary['e2e_errors']}; "
               f"malformed {sum(summary['malformed'].values())}; safe state "

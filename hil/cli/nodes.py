@@ -51,6 +51,36 @@ def add_arguments(h) -> None:
                    "(--mode realtime)")
 
 
+def bus_faults_of(args) -> BusFaultSchedule:
+    """The ``--bus-faults`` schedule (none without it); a bad file is bad input."""
+    if not args.bus_faults:
+        return BusFaultSchedule()
+    try:
+        return BusFaultSchedule.load(args.bus_faults, load_codec().by_name)
+    except BusFaultError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def hil_config(args, channel, faults) -> HilConfig:
+    """The harness configuration of ``tmv-ftc hil``'s options."""
+    return HilConfig(interface=args.interface, channel=channel, mode=args.mode,
+                     bus_faults=faults, acks=tuple(args.ack), log=args.log,
+                     plant=getattr(args, "plant", "paper"))
+
+
+def show_run(args, res, summary: dict, title: str) -> bool:
+    """The end of a run on the plant side: ``--log``'s metrics and figure beside the log,
+    then one JSON object (``--json``) or the table. True when the table was printed (the
+    caller adds its own lines)."""
+    if args.log:
+        summary["outputs"] = write_outputs(res, args.log)
+    if args.json:
+        print(json.dumps(summary, default=float))
+        return False
+    print_table([summary], SIM_COLUMNS, title=title)
+    return True
+
+
 def _positive(name: str, v) -> None:
     if v is not None and not (v > 0 and math.isfinite(v)):
         raise UsageError(f"{name} must be a positive number, got {v!r}")
@@ -148,15 +178,7 @@ def _plant_cli(args, nodes) -> int:
     if args.log and not args.log.endswith(LOG_SUFFIXES):
         raise UsageError(f"--log must end in one of {LOG_SUFFIXES!r}, got {args.log!r}")
     scenario = resolve_scenario(args.scenario)
-    faults = BusFaultSchedule()
-    if args.bus_faults:
-        try:
-            faults = BusFaultSchedule.load(args.bus_faults, load_codec().by_name)
-        except BusFaultError as exc:
-            raise UsageError(str(exc)) from None
-    config = HilConfig(interface=args.interface, channel=args.channel, mode=args.mode,
-                       bus_faults=faults, acks=tuple(args.ack), log=args.log,
-                       plant=getattr(args, "plant", "paper"))
+    config = hil_config(args, args.channel, bus_faults_of(args))
     config.nodes = nodes
     config.sync_timeout = args.sync_timeout
     name = args.controller
@@ -177,14 +199,8 @@ def _plant_cli(args, nodes) -> int:
     summary["gain_source"] = "external"
     summary["plant"] = config.plant
     summary["nodes"] = sorted(nodes)
-    if args.log:
-        summary["outputs"] = write_outputs(res, args.log)
-    if args.json:
-        print(json.dumps(summary, default=float))
-    else:
-        print_table([summary], SIM_COLUMNS, title=f"HIL {scenario.name} plant side "
-                    f"({args.mode}, {args.interface}, {config.plant} plant), controller on "
-                    "the bus")
+    if show_run(args, res, summary, f"HIL {scenario.name} plant side ({args.mode}, "
+                f"{args.interface}, {config.plant} plant), controller on the bus"):
         s = summary["sync"]
         print(f"SYNC sent {s['sent']}, answered {s['answered']}, timeouts {s['timeouts']}; "
               f"frames sent {summary['frames_sent']}, received {summary['frames_received']}; "
