@@ -152,7 +152,24 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             # then stays within lim / eta_min
             u_c = limit(-lim, u, lim)
             tau = divide(u_c, maximum(eta[i], 1e-3), -5.0 * lim, 5.0 * lim)
-            taus.append(limit(-lim, tau, lim).named(f"tau_{'LR'[i]}"))
+            taus.append(limit(-lim, tau, lim))
+        integrate = None
+        if sg.torque_filter > 0.0 or sg.torque_step > 0.0:
+            # the torque command's low-pass and rate limit (decision, docs/ftc.md §5); the
+            # filter's state is the last command, held while the block is not enabled
+            a = T / (sg.torque_filter + T)
+            r = sg.torque_step if sg.torque_step > 0.0 else 2.0 * lim
+            limited = []
+            for i in (0, 1):
+                last = p.state(f"tau_cmd_{'LR'[i]}", -lim, lim, doc="last torque command")
+                inc = (taus[i] - last) * p.const(a) if a < 1.0 else taus[i] - last
+                limited.append(abs(inc) > p.const(r))
+                taus[i] = limit(-lim, last + limit(-r, inc, r), lim)
+                last.next(taus[i])
+            integrate = ~(limited[0] | limited[1])
         for i in (0, 1):
-            ints[i].next(limit(-sg.int_limit, ints[i] + rho[i] * p.const(T), sg.int_limit))
+            taus[i].named(f"tau_{'LR'[i]}")
+            nxt = limit(-sg.int_limit, ints[i] + rho[i] * p.const(T), sg.int_limit)
+            # anti-windup: the integral holds while the rate limit acts
+            ints[i].next(nxt if integrate is None else select(integrate, nxt, ints[i]))
     return taus[0], taus[1]

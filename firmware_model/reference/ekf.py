@@ -41,6 +41,11 @@ class EKFGains(TrackingGains):
     substeps: int = 5
     #: Initial covariance sigmas: pose [m, m, rad] and body velocities.
     p0_sigma: tuple[float, float, float, float, float, float] = (0.5, 0.5, 0.2, 0.2, 0.1, 0.2)
+    #: The tracking law's torque filter and rate limit are off for the EKF peer: its gains
+    #: (eps_s = 0.25, tuned without them) leave the filtered inner loop little phase margin
+    #: (docs/ftc.md §5, "Smooth torque").
+    torque_filter: float = 0.0
+    torque_step: float = 0.0
 
 
 @dataclass

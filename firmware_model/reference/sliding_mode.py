@@ -27,6 +27,17 @@ so the law's gain at the origin is finite (k_c1 eps_s^(p-1) + k_c2 eps_s^(q-1) +
 instead of the infinite slope of |s|^(1/2), which at a 10 ms scan with 15 mm/s encoder steps
 chattered by about 8 N m per sample. Decision: p_c = 0.5, q_c = 1.5 (not given in the
 paper); k_c3 and eps_s are free gains that go through the tuning procedure.
+
+Decision (smooth torque, docs/ftc.md §5): the torque command passes a first-order low-pass
+with time constant ``torque_filter`` and a rate limit of ``torque_step`` per period, in that
+order, after the clip to +-tau_max; the filter's state is the last command. While the rate
+limit acts on either side, the integral holds (anti-windup: the command is not what the law
+asked for). Both are off (0) by default here; ``FTCGains`` turns them on. Inside the
+boundary layer the law is a PI controller on e with the proportional gain
+Kp = beta_c (eps^-1/2 + eps^1/2) + k_c1 eps^-1/2 + k_c2 eps^1/2 + k_c3 / eps, so the torque's
+scan-to-scan noise is about Kp times that of the velocity estimate: the filter lowers the
+high-frequency gain, and the layer eps_s has to be wide enough that Kp leaves the filtered
+loop its phase margin (``inner_loop_gains``).
 """
 
 from __future__ import annotations
@@ -37,7 +48,8 @@ from dataclasses import dataclass
 from firmware_model.params import Vehicle
 from firmware_model.reference.common import clip, sat
 
-__all__ = ["SlidingModeGains", "SlidingModeLaw", "dual_power", "actuated_input_matrix"]
+__all__ = ["SlidingModeGains", "SlidingModeLaw", "dual_power", "actuated_input_matrix",
+           "inner_loop_gains"]
 
 
 def dual_power(e: float, p: float) -> float:
@@ -64,6 +76,15 @@ def actuated_input_matrix(veh: Vehicle) -> tuple[tuple[float, float], tuple[floa
     return ((kF / veh.M, kF / veh.M), (-kY / veh.I, kY / veh.I))
 
 
+def inner_loop_gains(beta_c: float, k_c1: float, k_c2: float, k_c3: float,
+                     eps: float) -> tuple[float, float]:
+    """(Kp, Ki) of the law inside its boundary layer, per axis, in acceleration per velocity
+    error (p = 1/2, q = 3/2): what the velocity estimate's noise is multiplied by."""
+    r = eps ** -0.5 + eps ** 0.5          # layered powers: rho = r e
+    ks = k_c1 * eps ** -0.5 + k_c2 * eps ** 0.5 + k_c3 / eps
+    return beta_c * r + ks, ks * beta_c * r
+
+
 @dataclass(frozen=True)
 class SlidingModeGains:
     beta_c: float = 3.2    # paper
@@ -75,6 +96,10 @@ class SlidingModeGains:
     q_c: float = 1.5       # Decision
     #: Clamp on each integral state (anti-windup) [m/s].
     int_limit: float = 0.5
+    #: Time constant [s] of the first-order low-pass on the torque command (0: none).
+    torque_filter: float = 0.0
+    #: Largest change of a torque command per period [N m] (0: no rate limit).
+    torque_step: float = 0.0
 
 
 class SlidingModeLaw:
@@ -91,6 +116,8 @@ class SlidingModeLaw:
 
     def reset(self) -> None:
         self.integral = [0.0, 0.0]
+        self.tau = [0.0, 0.0]  # the last command: the torque filter's state
+        self.limited = False   # the rate limit acted in the last period
 
     def step(self, x_a, xd_a, xd_dot_a, f_a, d_a, eta_hat) -> tuple[float, float]:
         """One period. All arguments are pairs over (v_x, omega):
@@ -114,9 +141,20 @@ class SlidingModeLaw:
         Bi = self.Binv
         u = (Bi[0][0] * w[0] + Bi[0][1] * w[1], Bi[1][0] * w[0] + Bi[1][1] * w[1])
         lim = self.veh.tau_max
-        tau = (clip(u[0] / max(eta_hat[0], 1e-3), -lim, lim),
-               clip(u[1] / max(eta_hat[1], 1e-3), -lim, lim))
-        for i in (0, 1):
-            self.integral[i] = clip(self.integral[i] + self.T * rho[i], -g.int_limit,
-                                    g.int_limit)
-        return tau
+        tau = [clip(u[0] / max(eta_hat[0], 1e-3), -lim, lim),
+               clip(u[1] / max(eta_hat[1], 1e-3), -lim, lim)]
+        limited = False
+        if g.torque_filter > 0.0 or g.torque_step > 0.0:
+            a = self.T / (g.torque_filter + self.T)
+            r = g.torque_step if g.torque_step > 0.0 else 2.0 * lim
+            for i in (0, 1):
+                inc = a * (tau[i] - self.tau[i])
+                limited = limited or abs(inc) > r
+                tau[i] = clip(self.tau[i] + clip(inc, -r, r), -lim, lim)
+        self.tau = tau
+        self.limited = limited
+        if not limited:
+            for i in (0, 1):
+                self.integral[i] = clip(self.integral[i] + self.T * rho[i], -g.int_limit,
+                                        g.int_limit)
+        return (tau[0], tau[1])

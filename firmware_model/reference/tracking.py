@@ -51,6 +51,12 @@ class TrackingGains:
     #: point's derivative, so it carries the reference point's quantisation differentiated
     #: twice, and the command differentiator differentiates it a third time into the torque.
     omega_r_filter: float = 0.2
+    #: The torque command's low-pass [s] and rate limit [N m per period] (decision,
+    #: docs/ftc.md §5, "Smooth torque"; ``sliding_mode``). Not tuned: they are set by the
+    #: torque-rate target (mean |delta tau| <= 2 N m, max <= 10 N m per scan) and the inner
+    #: loop's phase margin. ``EKFGains`` turns them off (its retuning has not seen them).
+    torque_filter: float = 0.03
+    torque_step: float = 8.0
 
     #: Bounds of the tuning search. Decision (cascade rule): the kinematic loop acts on the
     #: *estimated* pose, so its bandwidth stays below the estimator's position bandwidth at the
@@ -68,7 +74,8 @@ class TrackingGains:
     @property
     def sliding(self) -> SlidingModeGains:
         return SlidingModeGains(beta_c=self.beta_c, k_c1=self.k_c1, k_c2=self.k_c2,
-                                k_c3=self.k_c3, eps_s=self.eps_s)
+                                k_c3=self.k_c3, eps_s=self.eps_s,
+                                torque_filter=self.torque_filter, torque_step=self.torque_step)
 
 
 class TrackingLaw:
