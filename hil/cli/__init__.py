@@ -21,7 +21,7 @@ library, ``firmware_model.errors``, ``hil.cli.common``) and its work inside ``ad
 long entry points through their module (``runner.run``, ``tuning.tune``,
 ``gains.synthesize``) so a test can replace them. ``main`` builds the options of the one
 subcommand on its command line only (``build_parser(command)``); the others are stand-ins
-with their one-line ``HELP`` (``tmv-ftc --help`` imports no numpy: 0.9 s -> see
+with their one-line ``HELP``, so ``tmv-ftc --help`` imports no numpy (about 0.1 s;
 docs/cli.md).
 
 Interruptions: ``main`` alone turns a closed standard output (``tmv-ftc ... | head``) into
