@@ -105,11 +105,11 @@ def search_space(controller: str) -> dict[str, tuple[float, float]]:
 
 
 def _run_cost(controller: str, gains: dict, scenario: str, params: Params, seed: int,
-              duration: float | None) -> float:
+              duration: float | None, plant: str = TUNING_PLANT) -> float:
     ctrl = make_controller(controller, params, gains=gains, use_tuned=False)
     try:
         res = run(get_scenario(scenario), ctrl, seed=seed, params=params, duration=duration,
-                  plant=TUNING_PLANT)
+                  plant=plant)
     except (ArithmeticError, ValueError):
         return FAIL_COST
     e = position_error(res.trace.state, res.trace.ref)
@@ -118,14 +118,14 @@ def _run_cost(controller: str, gains: dict, scenario: str, params: Params, seed:
 
 
 def cost(controller: str, gains: dict, params: Params = DEFAULT, seed: int = SIM_SEED,
-         duration: float | None = None) -> float:
+         duration: float | None = None, plant: str = TUNING_PLANT) -> float:
     """Tuning cost J of one gain set: the sum over ``TUNING_SCENARIOS`` (module docstring).
     Gains not given take the gains class's defaults (never the committed file's)."""
     if seed not in DEVELOPMENT_SEEDS:
         raise ValueError(f"tuning seed {seed!r}: expected one of the development seeds "
                          f"{list(DEVELOPMENT_SEEDS)!r}; {HELD_OUT_SEEDS.start}-"
                          f"{HELD_OUT_SEEDS.stop - 1} are held out")
-    return sum(min(FAIL_COST, _run_cost(controller, gains, sc, params, seed, duration))
+    return sum(min(FAIL_COST, _run_cost(controller, gains, sc, params, seed, duration, plant))
                for sc in TUNING_SCENARIOS)
 
 
@@ -142,8 +142,10 @@ def min_budget(controller: str) -> int:
 
 
 def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
-         params: Params = DEFAULT, duration: float | None = None, progress=None) -> dict:
-    """Tune a controller's free gains with a fixed budget of cost evaluations."""
+         params: Params = DEFAULT, duration: float | None = None, progress=None,
+         plant: str = TUNING_PLANT) -> dict:
+    """Tune a controller's free gains with a fixed budget of cost evaluations, on ``plant``
+    (``TUNING_PLANT``, the design model, unless told otherwise)."""
     from scipy.optimize import differential_evolution
     from scipy.stats import qmc
 
@@ -165,7 +167,7 @@ def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
         nonlocal evals
         evals += 1
         g = {n: float(math.exp(v)) for n, v in zip(names, z)}
-        j = cost(controller, g, params, SIM_SEED, duration)
+        j = cost(controller, g, params, SIM_SEED, duration, plant)
         if j < best[0]:
             best[0], best[1] = j, g
         if progress is not None:
@@ -177,23 +179,24 @@ def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
     fixed = {k: v for k, v in dataclasses.asdict(defaults).items() if k not in space}
     return {"gains": {**fixed, **best[1]}, "cost": best[0], "evaluations": evals,
             "budget": budget, "seed": seed, "population": pop,
-            "scenarios": list(TUNING_SCENARIOS), "sim_seed": SIM_SEED, "plant": TUNING_PLANT,
+            "scenarios": list(TUNING_SCENARIOS), "sim_seed": SIM_SEED, "plant": plant,
             "bounds": {n: list(b) for n, b in space.items()},
             "wall_time_s": round(time.perf_counter() - t0, 1)}
 
 
 def _one_run(job):
-    controller, gains, scenario, seed = job
+    controller, gains, scenario, seed = job[:4]
+    plant = job[4] if len(job) > 4 else TUNING_PLANT
     ctrl = make_controller(controller, gains=gains, use_tuned=gains is None)
     return run(get_scenario(scenario), ctrl, seed=seed,
-               plant=TUNING_PLANT).metrics["max_pos_err_ss_m"]
+               plant=plant).metrics["max_pos_err_ss_m"]
 
 
 def evaluate(controller: str, scenarios, seeds, gains: dict | None = None,
-             workers: int = 1) -> dict:
+             workers: int = 1, plant: str = TUNING_PLANT) -> dict:
     """Worst and mean over ``seeds`` of the steady max error per scenario, with ``gains``
     (None: the committed tuned gains). -> {scenario: {"worst": m, "mean": m}}."""
-    jobs = [(controller, gains, sc, s) for sc in scenarios for s in seeds]
+    jobs = [(controller, gains, sc, s, plant) for sc in scenarios for s in seeds]
     if workers > 1:
         from concurrent.futures import ProcessPoolExecutor
 

@@ -37,7 +37,18 @@ import os
 import sys
 
 from firmware_model.errors import UserError
-from hil.cli import budget, campaign, codegen, demo, hil, reproduce, simulate, synthesize, tune
+from hil.cli import (
+    budget,
+    campaign,
+    codegen,
+    demo,
+    hil,
+    reproduce,
+    scenarios,
+    simulate,
+    synthesize,
+    tune,
+)
 from hil.cli.common import SIM_COLUMNS, UsageError, finite_json, print_table, version
 
 __all__ = ["main", "build_parser", "version", "UsageError", "UserError", "print_table",
@@ -45,7 +56,8 @@ __all__ = ["main", "build_parser", "version", "UsageError", "UserError", "print_
 
 #: the subcommands in the order of ``tmv-ftc --help``; each module has add_parser and run,
 #: and NAME and HELP (its name and one-line help) for a stand-in
-SUBCOMMANDS = (simulate, synthesize, tune, reproduce, budget, codegen, hil, campaign, demo)
+SUBCOMMANDS = (simulate, synthesize, tune, reproduce, budget, codegen, hil, campaign, demo,
+               scenarios)
 #: exit status after Ctrl-C (128 + SIGINT)
 EXIT_INTERRUPTED = 130
 #: exit status when standard output was closed under us (128 + SIGPIPE)

@@ -63,6 +63,9 @@ def add_parser(sub):
     t.add_argument("--workers", type=V.count(1, V.MAX_WORKERS), default=1,
                    help="processes for --evaluate")
     t.add_argument("--json", action="store_true")
+    V.add_plant_option(t, default=tuning.TUNING_PLANT,
+                       note="The controllers are designed on the paper model (the LPV model, "
+                       "the observers and the gains come from it), so they are tuned on it too")
     t.set_defaults(func=run)
     return t
 
@@ -124,9 +127,10 @@ def _evaluate(names, seeds, args) -> int:
     from hil.campaign import tuning  # tuning.evaluate: looked up at the call (tests replace it)
 
     data = getattr(args, "gains_data", None)
+    kw = {} if args.plant == tuning.TUNING_PLANT else {"plant": args.plant}
     results = {name: tuning.evaluate(name, EVALUATE_SCENARIOS, seeds, workers=args.workers,
                                      gains=None if data is None
-                                     else data["controllers"][name]["gains"])
+                                     else data["controllers"][name]["gains"], **kw)
                for name in names}
     if args.json:
         print(json.dumps({"seeds": [seeds.start, seeds.stop - 1], "max_pos_err_ss_m": results}))
@@ -155,7 +159,8 @@ def run(args) -> int:
                 print(f"\r{name}: {k}/{n} evaluations, best J = {best:.4f}", end="",
                       file=sys.stderr, flush=True)
 
-        res = tuning.tune(name, budget=args.budget, seed=args.seed, progress=progress)
+        kw = {} if args.plant == tuning.TUNING_PLANT else {"plant": args.plant}
+        res = tuning.tune(name, budget=args.budget, seed=args.seed, progress=progress, **kw)
         print(file=sys.stderr)
         results[name] = res
         if path is not None:
