@@ -22,8 +22,9 @@ __all__ = ["efficiency_block"]
 C_RANGE = 50.0
 
 
-def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a):
-    """Returns (eta+, transfer) with transfer = (v_x row, omega row).
+def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a, hold=None):
+    """Returns (eta+, transfer) with transfer = (v_x row, omega row). ``hold``: per side, a
+    BOOL that holds the estimate this scan besides |u_i| < u_hold (``FTC._eta_hold``).
 
     Equations: MODEL.md §5 (efficiency observer), docs/ftc.md §3.
     """
@@ -53,7 +54,9 @@ def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a):
         new_eta = []
         for i, c in enumerate((c0, c1)):
             delta = p.state(f"eff_delta_{i}", -C_RANGE, C_RANGE, doc="low-passed innovation")
-            hold = abs(u[i]) < p.const(eg.u_hold)
+            hold_i = abs(u[i]) < p.const(eg.u_hold)
+            if hold is not None:
+                hold_i = hold_i | hold[i]
             dn = (delta + (c - delta) * p.const(a)).clamp(-C_RANGE, C_RANGE)
             z = dn * p.const(1.0 / sc)
             rate = dn * p.const(k_lin) + (signed_power_half(z) * p.const(eg.mu1)
@@ -62,8 +65,8 @@ def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a):
             bound = abs(dn) * p.const(1.0 / T)
             rate = maximum(-bound, minimum(bound, rate))
             e_new = limit(eg.eta_min, eta[i] + rate * p.const(T), 1.0)
-            delta.next(select(hold, delta, dn))
-            new_eta.append(select(hold, eta[i], e_new))
+            delta.next(select(hold_i, delta, dn))
+            new_eta.append(select(hold_i, eta[i], e_new))
         dL, dR = new_eta[0] - eL, new_eta[1] - eR
         transfer = (m11 * dL + m12 * dR, m21 * dL + m22 * dR)
     return new_eta, transfer

@@ -4,8 +4,8 @@ Mirrors ``firmware_model.reference.ftc.FTC.step`` block by block, in the same or
 FUNCTION_BLOCK each in the generated ST):
 
 ``InputLatch`` -> ``FaultIsolation`` -> ``GainSchedule`` -> ``ObserverHierarchy`` ->
-``EfficiencyObserver`` -> ``RefDifferentiator`` -> ``KinematicLaw`` -> ``SlidingModeLaw`` ->
-``Arming``.
+``EfficiencyObserver`` -> ``RefDifferentiator`` -> ``KinematicLaw`` -> ``ControlledStop`` ->
+``SlidingModeLaw`` -> ``Arming``.
 
 The estimator states (x_hat, d_hat, f_p, f_w), the last torque, eta_hat and the flags are
 program-level states (the top-level FB holds them and passes them to the blocks), because
@@ -87,6 +87,12 @@ def build(params, gains, target=S7_1200, gainset=None):
                       doc="latched sensor fault flag") for i in range(5)]
     track_started = p.state("track_started", boolean=True, program_level=True,
                             doc="tracking law initialised")
+    # the Arming block's low-passed |torque| and "tracking", read by the fault isolation and
+    # the efficiency observer of the next scan (FTC._u_f, FTC._err)
+    arm_u = [p.state(f"arm_torque_{side}", 0.0, lim, program_level=True,
+                     doc="low-passed |torque|") for side in ("L", "R")]
+    tracking = p.state("tracking", boolean=True, program_level=True,
+                       doc="estimated position error below arm_error (last scan)")
 
     with p.block("InputLatch", doc="last valid sample of each channel (interface.InputLatch)",
                  source="firmware_model/interface.py", equations="MODEL.md §2 (outputs y)"):
@@ -109,7 +115,7 @@ def build(params, gains, target=S7_1200, gainset=None):
     y_run = [select(started, y[i], xs[i]) for i in range(3)] + \
         [select(started, y[3 + j], p.const(0.0)) for j in (0, 1)]
     valid, fp, flags, sc_x2 = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed,
-                                        started, faulty)
+                                        started, faulty, arm_u, u_eff)
     with p.enabled(started):
         sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices)
         x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
@@ -120,9 +126,25 @@ def build(params, gains, target=S7_1200, gainset=None):
     d_obs = [select(started, d_o[r], ds[r]) for r in range(3)]
     fw_new = [select(started, fw_o[j], fws[j]) for j in (0, 1)]
 
+    # the sides whose efficiency estimate is held (FTC._eta_hold): all while a low-passed
+    # command is at its limit or the vehicle is not tracking, and a braking side
+    ulim = p.const(0.98 * lim)
+    hold_all = (arm_u[0] >= ulim) | (arm_u[1] >= ulim) | ~tracking
+    r, hB = veh.r, veh.half_B
+    eta_hold = []
+    for j, sign in ((0, -1.0), (1, 1.0)):
+        w_hat = x_new[3] * p.const(1.0 / r) + x_new[5] * p.const(sign * hB / r)
+        zero_t = p.const(0.0)
+        brake = (((u_prev[j] < zero_t) & (w_hat > zero_t))
+                 | ((u_prev[j] > zero_t) & (w_hat < zero_t)))
+        eta_hold.append(hold_all | brake)
+    # the mode from the latched flags (FTC.mode): degraded once a channel is isolated, the
+    # controlled stop once the isolated ones leave the pose unobservable
+    degraded = flags[0] | flags[1] | flags[2] | flags[3] | flags[4]
+    stop = ((flags[0] | flags[1]) & flags[2]) | (flags[3] & flags[4])
     with p.enabled(active):
         eta_new, transfer = efficiency_block(p, params, eg, k_lin, u_prev, etas,
-                                             (d_obs[0], d_obs[2]))
+                                             (d_obs[0], d_obs[2]), eta_hold)
         d_new = [(d_obs[0] - transfer[0]).clamp(-Rd[0], Rd[0]), d_obs[1],
                  (d_obs[2] - transfer[1]).clamp(-Rd[2], Rd[2])]
         first = ~track_started
@@ -131,8 +153,22 @@ def build(params, gains, target=S7_1200, gainset=None):
         # likewise the pose seen by the laws is the reference point until the first pose
         x_law = [select(active, x_new[0], io.ref_x), select(active, x_new[1], io.ref_y),
                  *x_new[2:]]
-        v_d, w_d, dv, dw = kinematic_block(p, params, gains, x_law, io.ref_x, io.ref_y,
-                                           th_r, v_r, w_r, first)
+        v_k, w_k, dv_k, dw_k = kinematic_block(p, params, gains, x_law, io.ref_x, io.ref_y,
+                                               th_r, v_r, w_r, first)
+        with p.block("ControlledStop", doc="once the pose is unobservable, the desired speed "
+                     "and yaw rate decay to zero (stop_time)",
+                     source="firmware_model/reference/ftc.py (FTC._stop)",
+                     equations="docs/ftc.md §4 (unobservable pose)"):
+            k_s = T / (gains.stop_time + T)
+            cmd = [p.state(f"stop_cmd_{n}", -b, b, doc="last desired " + n)
+                   for n, b in (("v", gains.v_max), ("omega", gains.omega_max))]
+            dec = [c * p.const(k_s) for c in cmd]
+            v_d = select(stop, cmd[0] - dec[0], v_k)
+            w_d = select(stop, cmd[1] - dec[1], w_k)
+            dv = select(stop, -(dec[0] * p.const(1.0 / T)), dv_k)
+            dw = select(stop, -(dec[1] * p.const(1.0 / T)), dw_k)
+            cmd[0].next(v_d)
+            cmd[1].next(w_d)
         tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_new[2]),
                                           eta_new, v_d, w_d, dv, dw)
         with p.block("Arming", doc="the residual tests are armed once the vehicle has "
@@ -142,15 +178,15 @@ def build(params, gains, target=S7_1200, gainset=None):
             calm_n = p.state("calm_scans", 0.0, float(n_arm), frac=0, doc="calm scans")
             dist = hypot((x_law[0] - io.ref_x).clamp(-20.0, 20.0),
                          (x_law[1] - io.ref_y).clamp(-20.0, 20.0))
-            ulim = p.const(0.98 * lim)
             a_f = T / (gains.arm_torque_filter + T)
             u_f = []
-            for side, tau in (("L", tau_l), ("R", tau_r)):
-                st = p.state(f"arm_torque_{side}", 0.0, lim, doc="low-passed |torque|")
+            for st, tau in zip(arm_u, (tau_l, tau_r)):
                 nxt_f = limit(0.0, st + (abs(tau) - st) * p.const(a_f), lim)
                 st.next(nxt_f)
                 u_f.append(nxt_f)
-            calm = (dist < p.const(gains.arm_error)) & (u_f[0] < ulim) & (u_f[1] < ulim)
+            near = dist < p.const(gains.arm_error)
+            tracking.next(near)
+            calm = near & (u_f[0] < ulim) & (u_f[1] < ulim)
             nxt = select(calm, minimum(calm_n + p.const(1.0, frac=0), float(n_arm)),
                          p.const(0.0, frac=0))
             calm_n.next(nxt)
@@ -177,10 +213,11 @@ def build(params, gains, target=S7_1200, gainset=None):
     p.output("TAU_L", taus[0].clamp(-lim, lim, frac=16), doc="left motor torque [N m]")
     p.output("TAU_R", taus[1].clamp(-lim, lim, frac=16), doc="right motor torque [N m]")
     status = as_bool_int(started | pose_ok)
-    bits = [armed, *faulty]
+    bits = [armed, *faulty, degraded & ~stop, stop]
     for k, b in enumerate(bits):
         status = status + as_bool_int(b) * p.const(float(2 ** (k + 1)), frac=0)
-    p.output("STATUS", status, doc="bit 0 running, 1 armed, 2-6 fault flags X Y THETA L R")
+    p.output("STATUS", status, doc="bit 0 running, 1 armed, 2-6 fault flags X Y THETA L R, "
+             "7 degraded (a channel isolated), 8 controlled stop (pose unobservable)")
     names = ["X", "Y", "THETA", "VX", "VY", "OMEGA"]
     for i in range(6):
         p.output(f"DIAG_X_HAT_{i}", x_new[i], doc=f"estimate of {names[i]}")
@@ -189,6 +226,8 @@ def build(params, gains, target=S7_1200, gainset=None):
                  doc="efficiency estimate")
     for r in range(3):
         p.output(f"DIAG_D_HAT_{r}", select(active, d_new[r], ds[r]), doc="disturbance")
+    p.output("DIAG_MODE", as_bool_int(degraded) + as_bool_int(stop),
+             doc="0 normal, 1 degraded, 2 controlled stop (FTC.mode)")
     p.output("DIAG_V_D", v_d, doc="desired speed [m/s]")
     p.output("DIAG_OMEGA_D", w_d, doc="desired yaw rate [rad/s]")
     return p.finish()

@@ -156,7 +156,7 @@ class FTC(Controller):
         self.armed = False
         self._calm = 0.0
         self._u_f = [0.0, 0.0]
-        self._wheel_hold = [0.0, 0.0]
+        self._wheel_hold = [0, 0]
         self._err = math.inf
         self._stuck_n = [0, 0]
         self._stuck_u0 = [0.0, 0.0]
@@ -171,10 +171,8 @@ class FTC(Controller):
         if not self.faulty[i]:
             self.faulty[i] = True
             self.flag_times.setdefault(CHANNELS[i], round(self.k * self.period, 6))
-            if not pose_observable(self.faulty):
-                self.mode = MODE_STOP
-            elif self.mode == MODE_NORMAL:
-                self.mode = MODE_DEGRADED
+            # the flags latch, so the mode is a function of them (and never goes back)
+            self.mode = MODE_STOP if not pose_observable(self.faulty) else MODE_DEGRADED
 
     def step(self, meas: Measurement, ref: Reference) -> tuple[float, float]:
         self.k += 1
@@ -302,11 +300,12 @@ class FTC(Controller):
         g = self.gains
         out = []
         for j in (0, 1):
+            # counted in scans, as the program counts them
             if self._u_f[j] > g.wheel_trust_torque:
-                self._wheel_hold[j] = g.wheel_hold_time
+                self._wheel_hold[j] = round(g.wheel_hold_time / self.period)
             else:
-                self._wheel_hold[j] = max(0.0, self._wheel_hold[j] - self.period)
-            out.append(self._wheel_hold[j] > 0.0)
+                self._wheel_hold[j] = max(0, self._wheel_hold[j] - 1)
+            out.append(self._wheel_hold[j] > 0)
         return out
 
     def _stuck_test(self, y, valid) -> list[bool]:
