@@ -151,7 +151,7 @@ EDGES = imports(MODS)
 def test_the_walk_sees_the_project():
     # the walk must find the packages and their arrows, or the checks below prove nothing
     assert {"hil.cli", "hil.sim.plant", "firmware_model.fixed.ir", "codegen.emitter"} <= set(MODS)
-    assert ("hil.sim.runner", "hil.sim.plant") in {(a, b) for a, b, *_ in EDGES}
+    assert ("hil.sim.runner", "hil.sim.plants") in {(a, b) for a, b, *_ in EDGES}
     assert layer("hil.campaign.run") == "hil.campaign" and layer("hil") == "hil"
 
 

@@ -39,12 +39,14 @@ def add_parser(sub):
 
 def run(args) -> int:
     from hil.sim import runner  # runner.run: looked up at the call (tests replace it)
-    from hil.sim.metrics import estimate_summary
+    from hil.sim.metrics import estimate_summary, feasible_run_metrics
 
     scenario, ctrl = validate_run(args.scenario, args.controller, args.faults, args.duration)
     res = runner.run(scenario, ctrl, seed=args.seed, duration=args.duration, plant=args.plant)
     summary = res.summary()
     summary["plant"] = args.plant
+    if args.plant == "truth":  # the issue 19 targets over the reference's feasible parts
+        summary.update(feasible_run_metrics(res, scenario))
     summary["gain_source"] = getattr(ctrl, "gain_source", "defaults")
     summary.update(estimate_summary(res, ctrl))
     if args.trace:

@@ -27,7 +27,7 @@ from firmware_model.reference.efficiency import EfficiencyGains
 from firmware_model.reference.observers import ObserverGains
 from firmware_model.reference.tracking import TrackingGains
 from hil.report.plots import plot_estimates, plot_tracking
-from hil.sim.metrics import estimate_summary
+from hil.sim.metrics import estimate_summary, feasible_run_metrics
 from hil.sim.runner import run
 from hil.sim.scenarios import get_scenario
 
@@ -60,9 +60,12 @@ def _run(job: tuple, keep: bool = False):
     scenario, controller, seed = job[:3]
     plant = job[3] if len(job) > 3 else "paper"
     ctrl = make_controller(controller)
-    res = run(get_scenario(scenario), ctrl, seed=seed, plant=plant)
-    return ({"plant": plant, **res.summary(), **estimate_summary(res, ctrl)},
-            (res if keep else None))
+    sc = get_scenario(scenario)
+    res = run(sc, ctrl, seed=seed, plant=plant)
+    row = {"plant": plant, **res.summary(), **estimate_summary(res, ctrl)}
+    if plant == "truth":  # the targets over the reference's feasible parts (issue 19)
+        row.update(feasible_run_metrics(res, sc))
+    return row, (res if keep else None)
 
 
 def _run_keep(job_keep):
@@ -198,6 +201,12 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "paper": PAPER.get((s, c), ""),
             "window_s": rs[0].get("window_s"),
         })
+        feas = [r.get("max_pos_err_feasible_m") for r in rs]
+        if any(v is not None for v in feas):
+            out[-1]["max_pos_err_feasible_m_worst"] = max(v for v in feas if v is not None)
+            out[-1]["rms_pos_err_feasible_m_worst"] = max(
+                r["rms_pos_err_feasible_m"] for r in rs if r["rms_pos_err_feasible_m"] is not None)
+            out[-1]["feasible_share"] = min(r["feasible_share"] for r in rs)
     return out
 
 
@@ -211,20 +220,30 @@ def results_markdown(summary: list[dict], seeds, plant: str = "paper") -> str:
     win = (f"steady window {next(iter(wins))[0]:g}–{next(iter(wins))[1]:g} s" if len(wins) == 1
            else "steady window per scenario (window_s in results.json)" if wins
            else "steady window 30–120 s")
+    feas = any("max_pos_err_feasible_m_worst" in r for r in summary)
     lines = [
         f"The {plant} plant; seeds {list(seeds)}; true plant state; {win}; worst over seeds "
-        "(mean in brackets). Heading errors in degrees.",
+        "(mean in brackets). Heading errors in degrees."
+        + (" Feasible: over the window's samples outside the reference's infeasible "
+           "intervals (`tmv-ftc scenarios`), with the share of the window they cover."
+           if feas else ""),
         "",
         "| scenario | controller | max e_p [m] | RMS e_p [m] | max e_θ [deg] | settling [s] "
-        "| max e_p incl. start [m] | paper (max e_p) [m] |",
-        "|---|---|---|---|---|---|---|---|",
+        "| max e_p incl. start [m] | " + ("max / RMS e_p feasible [m] (share) | " if feas
+                                         else "") + "paper (max e_p) [m] |",
+        "|---|---|---|---|---|---|---|" + ("---|" if feas else "") + "---|",
     ]
     for r in summary:
+        fe = ""
+        if feas:
+            fe = (f"{f(r.get('max_pos_err_feasible_m_worst'))} / "
+                  f"{f(r.get('rms_pos_err_feasible_m_worst'))} "
+                  f"({100 * r.get('feasible_share', 0.0):.0f} %) | ")
         lines.append(
             f"| {r['scenario']} | {r['controller']} | {f(r['max_pos_err_ss_m_worst'])} "
             f"({f(r['max_pos_err_ss_m_mean'])}) | {f(r['rms_pos_err_ss_m_worst'])} "
             f"({f(r['rms_pos_err_ss_m_mean'])}) | "
             f"{f(math.degrees(r['max_heading_err_ss_rad_worst']), 2)} "
-            f"| {f(r['settling_time_s_worst'], 1)} | {f(r['max_pos_err_m_worst'], 2)} "
-            f"| {r['paper']} |")
+            f"| {f(r['settling_time_s_worst'], 1)} | {f(r['max_pos_err_m_worst'], 2)} | "
+            f"{fe}{r['paper']} |")
     return "\n".join(lines)

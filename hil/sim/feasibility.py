@@ -25,6 +25,7 @@ from functools import lru_cache
 import numpy as np
 
 from firmware_model.params import DEFAULT, Params
+from hil.sim.plants import truth_of
 from hil.sim.truth import TRUTH, TruthParams, motor_limit, steady_turn
 
 __all__ = ["feasibility", "feasible_mask", "STEP_S", "STRAIGHT_RADIUS_M"]
@@ -82,8 +83,6 @@ def feasibility(scenario, params: Params = DEFAULT, truth: TruthParams = TRUTH,
     the scenario's): ``infeasible`` (intervals ``[t0, t1]`` [s] with the reason at their
     worst sample and the worst torque-to-limit ratio), ``feasible_fraction`` of the samples,
     ``worst_ratio`` (the largest |tau| / limit; > 1 is infeasible), ``samples``."""
-    from hil.sim.plants import truth_of
-
     truth = truth_of(scenario, truth)
     t_end = float(scenario.duration if duration is None else duration)
     n = max(2, int(math.floor(t_end / step + 1e-9)) + 1)

@@ -17,7 +17,7 @@ import numpy as np
 __all__ = ["SETTLE_THRESHOLD_M", "position_error", "heading_error", "position_error_xy",
            "heading_error_of", "steady_window", "settling_time", "error_metrics",
            "tracking_metrics", "estimate_summary", "ONSET_WINDOW_S", "fault_onsets",
-           "torque_rate", "feasible_error_metrics"]
+           "torque_rate", "feasible_error_metrics", "feasible_run_metrics"]
 
 SETTLE_THRESHOLD_M = 0.1
 
@@ -172,3 +172,16 @@ def feasible_error_metrics(t, e, feasible, window) -> dict:
     return {"max_pos_err_feasible_m": float(np.max(e[m])),
             "rms_pos_err_feasible_m": float(np.sqrt(np.mean(e[m] ** 2))),
             "feasible_share": share}
+
+
+def feasible_run_metrics(res, scenario) -> dict:
+    """:func:`feasible_error_metrics` of a ``RunResult`` of ``scenario``, with the truth
+    plant's feasibility of its reference (``hil.sim.feasibility``) over the run."""
+    from hil.sim.feasibility import feasibility, feasible_mask  # lazy: scipy
+
+    tr = res.trace
+    t = tr.t
+    rep = feasibility(scenario, duration=float(t[-1]))
+    window = res.metrics.get("window_s") or steady_window(scenario.window, float(t[-1]))
+    return feasible_error_metrics(t, position_error(tr.state, tr.ref), feasible_mask(t, rep),
+                                  window)
