@@ -3,12 +3,15 @@
 run: ftc-fixed, E1-length (120 s) random stress scenarios, the whole verdict (closed loop,
 properties, metrics) in both.
 
-    python -m benchmarks.bench_batch [--n 1000] [--single 20] [--duration 120] [--json]
+    python -m benchmarks.bench_batch [--n 1000] [--single 20] [--duration 120]
+        [--plant paper|truth|both] [--json]
 
 The one-by-one figure is measured on the first ``--single`` cases of the same campaign and
 given per case (1,000 one-by-one E1-length runs take about 1.8 h on this machine); the
 verdicts of those cases must be identical in both (reported as ``verdicts_identical``). For
 context, the same cases one by one on the executor's C back end (when a C compiler exists).
+``--plant both`` (the default) measures the paper plant and then the truth plant (issue 19:
+the batched runner keeps >= 10x against one by one on both).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from hil.campaign.cases import evaluate, random_cases  # noqa: E402
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plant", default="both", choices=("both", "paper", "truth"))
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--single", type=int, default=20)
     ap.add_argument("--duration", type=float, default=120.0)
@@ -41,7 +45,13 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     cpu = None if a.no_pin else pin_to_one_cpu()
-    cases = random_cases(a.n, a.seed, a.envelope, [a.controller], duration=a.duration)
+    for plant in (("paper", "truth") if a.plant == "both" else (a.plant,)):
+        measure(a, plant, cpu)
+
+
+def measure(a, plant: str, cpu) -> None:
+    cases = random_cases(a.n, a.seed, a.envelope, [a.controller], duration=a.duration,
+                         plant=plant)
     ctrl = make_controller(a.controller)
     t0 = time.perf_counter()
     singles = [evaluate(cases[j], ctrl) for j in range(a.single)]
@@ -59,7 +69,8 @@ def main(argv=None):
     batched = evaluate_batched(cases)
     t_batch = (time.perf_counter() - t0) / a.n
     same = all(singles[j].to_dict() == batched[j].to_dict() for j in range(a.single))
-    out = {"scenarios": a.n, "duration_s": a.duration, "controller": a.controller,
+    out = {"plant": plant, "scenarios": a.n, "duration_s": a.duration,
+           "controller": a.controller,
            "envelope": a.envelope, "cpu": cpu,
            "one_by_one_s_per_case": round(t_single, 4),
            "one_by_one_c_backend_s_per_case": None if t_c is None else round(t_c, 4),
@@ -73,8 +84,9 @@ def main(argv=None):
         print(json.dumps(out))
         return
     print(f"$ python -m benchmarks.bench_batch --n {a.n} --single {a.single} "
-          f"--duration {a.duration:g}")
-    print(f"{a.n} {a.envelope} cases of {a.duration:g} s, {a.controller}, one CPU ({cpu})")
+          f"--duration {a.duration:g} --plant {plant}")
+    print(f"{a.n} {a.envelope} cases of {a.duration:g} s, {a.controller}, {plant} plant, "
+          f"one CPU ({cpu})")
     print(f"{'what':<34}{'s per case':>12}{'total [s]':>12}")
     print(f"{'one by one (evaluate), measured':<34}{t_single:>12.3f}"
           f"{t_single * a.n:>12.0f}  (estimate from {a.single} cases)")

@@ -9,6 +9,11 @@
    torques (``rhs`` recomputes the torque-dependent slip). Printed: the speed ratio and the
    difference of the two final states (position [m], heading [rad]).
 
+3. The truth plant (issue 19) beside the paper plant in the same run: the closed loop
+   (``run(..., plant="truth")``) and each plant alone (``step_command`` replaying its own
+   closed loop's torque commands and efficiencies, held per period), with the ratios truth /
+   paper of the wall times (the issue's target: at most 2).
+
 Single-threaded on one core: the BLAS/OpenMP thread counts are set to 1 before numpy is
 imported and the process is pinned to one CPU (``--no-pin`` to skip).
 
@@ -41,6 +46,7 @@ from scipy.integrate import solve_ivp  # noqa: E402
 from firmware_model.controllers import make_controller  # noqa: E402
 from firmware_model.params import DEFAULT  # noqa: E402
 from hil.sim.plant import Plant, rhs  # noqa: E402
+from hil.sim.plants import make_plant  # noqa: E402
 from hil.sim.runner import run  # noqa: E402
 from hil.sim.scenarios import SCENARIOS  # noqa: E402
 
@@ -61,8 +67,9 @@ def pin_to_one_cpu() -> int | None:
     return cpu
 
 
-def bench_closed_loop(repeats: int):
-    """Simulated seconds per wall second of the E1/pid closed loop; returns figures and trace."""
+def bench_closed_loop(repeats: int, plant: str = "paper"):
+    """Simulated seconds per wall second of the E1/pid closed loop on ``plant``; returns
+    figures and trace."""
     scenario = SCENARIOS[SCENARIO]
     period = DEFAULT.timing.controller_period
     rates, walls = [], []
@@ -70,7 +77,7 @@ def bench_closed_loop(repeats: int):
     for _ in range(repeats):
         controller = make_controller(CONTROLLER)
         t0 = time.perf_counter()
-        result = run(scenario, controller, seed=0)
+        result = run(scenario, controller, seed=0, plant=plant)
         wall = time.perf_counter() - t0
         sim = len(result.trace.t) * period  # every recorded period is integrated once
         walls.append(wall)
@@ -80,6 +87,7 @@ def bench_closed_loop(repeats: int):
     figures = {
         "scenario": SCENARIO,
         "controller": CONTROLLER,
+        "plant": plant,
         "gain_source": getattr(make_controller(CONTROLLER), "gain_source", None),
         "periods": len(first.trace.t),
         "sim_time_s": len(first.trace.t) * period,
@@ -115,6 +123,36 @@ def bench_plant(trace, repeats: int):
             break
         plant.advance(tau_l, tau_r, n_sub)
     return min(walls), walls, np.array(plant.x), identical
+
+
+def bench_step_command(kind: str, trace, repeats: int):
+    """``make_plant(kind).step_command`` replaying ``trace``'s commands and efficiencies,
+    held per period; best wall time of ``repeats``."""
+    params = DEFAULT
+    n_sub = params.timing.substeps
+    x0 = [float(v) for v in trace.state[0]]
+    cmd = [(float(a), float(b), float(c), float(d))
+           for (a, b), (c, d) in zip(trace.tau_cmd, trace.eta)]
+    walls = []
+    for _ in range(repeats):
+        plant = make_plant(kind, params, x0[:6])
+        t0 = time.perf_counter()
+        for a, b, c, d in cmd:
+            plant.step_command(a, b, c, d, n_sub)
+        walls.append(time.perf_counter() - t0)
+    return min(walls)
+
+
+def bench_truth(repeats: int, paper_closed: dict, paper_trace) -> dict:
+    """The truth plant beside the paper plant: closed loop and plant alone, and the ratios."""
+    truth_closed, truth_trace = bench_closed_loop(repeats, plant="truth")
+    paper_alone = bench_step_command("paper", paper_trace, repeats)
+    truth_alone = bench_step_command("truth", truth_trace, repeats)
+    best = lambda c: min(c["wall_s"])  # noqa: E731
+    return {"closed_loop": truth_closed,
+            "closed_loop_wall_ratio_truth_over_paper": best(truth_closed) / best(paper_closed),
+            "plant_alone_paper_wall_s": paper_alone, "plant_alone_truth_wall_s": truth_alone,
+            "plant_alone_wall_ratio_truth_over_paper": truth_alone / paper_alone}
 
 
 def bench_ivp(trace, rtol: float = RTOL, atol: float = ATOL):
@@ -156,6 +194,7 @@ def pose_difference(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
 def measure(repeats: int, pin: bool, reference: bool = False) -> dict:
     cpu = pin_to_one_cpu() if pin else None
     closed, trace = bench_closed_loop(repeats)
+    truth = bench_truth(repeats, closed, trace)
     period = DEFAULT.timing.controller_period
     sim = len(trace.tau_eff) * period
     plant_wall, plant_walls, x_plant, identical = bench_plant(trace, repeats)
@@ -209,6 +248,7 @@ def measure(repeats: int, pin: bool, reference: bool = False) -> dict:
             "max_pos_diff_m": max_dpos,
         },
         "reference": accuracy,
+        "truth": truth,
     }
 
 
@@ -237,6 +277,22 @@ def table(r: dict) -> str:
         f"  {'max position difference [m]':<34s}{p['max_pos_diff_m']:10.2e}",
         f"  {'RK4 replay == closed loop':<34s}{p['rk4_replay_identical_to_closed_loop']!s:>10s}",
     ]
+    t = r.get("truth")
+    if t is not None:
+        tc = t["closed_loop"]
+        rows += [
+            "",
+            f"truth plant beside the paper plant (same run, {tc['scenario']}/"
+            f"{tc['controller']}, best of {len(tc['wall_s'])})",
+            f"  {'closed loop truth':<34s}{tc['sim_per_wall_best']:10.1f} x real time",
+            f"  {'closed loop wall truth / paper':<34s}"
+            f"{t['closed_loop_wall_ratio_truth_over_paper']:10.2f}   (target <= 2)",
+            f"  {'plant alone, step_command paper':<34s}{t['plant_alone_paper_wall_s']:10.3f} s",
+            f"  {'plant alone, step_command truth':<34s}{t['plant_alone_truth_wall_s']:10.3f} s",
+            f"  {'plant alone wall truth / paper':<34s}"
+            f"{t['plant_alone_wall_ratio_truth_over_paper']:10.2f}",
+            f"  {'max e_p truth [m]':<34s}{tc['max_pos_err_ss_m']:10.4f}",
+        ]
     a = r.get("reference")
     if a is not None:
         rows += [
