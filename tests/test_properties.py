@@ -301,11 +301,12 @@ def test_regression_heavy_actuator_loss_voids_the_flag_promise():
     from hil.campaign.envelopes import identifiable
 
     v = evaluate(_DISCOVERY_HEAVY_LOSS, _ctrl("ftc-fixed"))
-    # as found: flagged 2 s late; with the one-step observer and the omega_r filter the heavy
-    # loss itself raises a false omega_l flag at 3.19 s (the open FDI defect, docs/campaigns.md
-    # item 8): either way not the prompt flag the property would promise
-    t = v.flag_times["omega_l"]
-    assert not 6.0 <= t <= 6.0 + 1.0, t
+    # as found: flagged 2 s late; later the heavy loss itself raised a false omega_l flag at
+    # 3.19 s (docs/campaigns.md item 8); since issue 19 the wheel test is held while the
+    # side's torque is above the trust torque (docs/ftc.md §4), so the bias goes unflagged:
+    # either way not the prompt flag the property would promise
+    t = v.flag_times.get("omega_l")
+    assert t is None or not 6.0 <= t <= 6.0 + 1.0, t
     assert v.properties["flagged"] is None               # no longer promised
     d = _DISCOVERY_HEAVY_LOSS.faults
     bias7 = {**d["sensor"][0], "value": 7.0}
@@ -313,17 +314,15 @@ def test_regression_heavy_actuator_loss_voids_the_flag_promise():
     assert identifiable(heavy.sensor[0]) and not identifiable(heavy.sensor[0], heavy,
                                                               (1.0,) * 5)
     milder = dataclasses.replace(_DISCOVERY_HEAVY_LOSS, faults={
-        "sensor": [bias7], "actuator": [{**d["actuator"][0], "eta": 0.4}]})
+        "sensor": [bias7], "actuator": [{**d["actuator"][0], "eta": HEAVY_LOSS_ETA}]})
     assert evaluate(milder, _ctrl("ftc-fixed")).properties["flagged"] is True
 
 
-@pytest.mark.xfail(strict=True, reason="open FDI defect: an actuator loss raises false pose "
-                   "and wheel alarms (docs/campaigns.md)")
 def test_an_actuator_loss_raises_no_false_alarm():
     """Found with the case above: with any abrupt actuator loss (eta 0.8 to 0.31 at 3 s) and a
-    true omega_l bias at 6 s, the residual tests also flag x, y, theta and omega_r, which no
-    fault touched; without the loss only omega_l is flagged. A strict xfail: it fails as soon
-    as the FDI is fixed."""
+    true omega_l bias at 6 s, the residual tests also flagged x, y, theta and omega_r, which no
+    fault touched (a strict xfail until issue 19); without the loss only omega_l is flagged.
+    Fixed by the jump test and the torque-aware wheel tests (docs/ftc.md §4)."""
     d = _DISCOVERY_HEAVY_LOSS.faults
     case = dataclasses.replace(_DISCOVERY_HEAVY_LOSS, faults={
         "sensor": d["sensor"], "actuator": [{**d["actuator"][0], "eta": 0.8}]})

@@ -281,7 +281,10 @@ def describe(f: SensorFault | ActuatorFault) -> str:
 #: It is judged on the side's efficiency, the product of its losses (FaultSchedule.eta):
 #: the discovery run also found two left-motor losses of 0.47 each (0.22 together) and a
 #: wheel gain error at its threshold that went unflagged.
-HEAVY_LOSS_ETA = 0.4
+#: 0.65 since issue 19 (was 0.4): a wheel channel is not tested while its side's low-passed
+#: torque command exceeds FTCGains.wheel_trust_torque (24 N m, docs/ftc.md §4), and a side
+#: below 0.65 needs more than that for the ~15 N m of a 1 m/s circle.
+HEAVY_LOSS_ETA = 0.65
 #: Margin factor over the residual test's threshold (as in IDENTIFIABLE).
 TEST_MARGIN_FACTOR = 1.5
 
