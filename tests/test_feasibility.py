@@ -142,3 +142,27 @@ def test_scenarios_command_reports_e4s_infeasible_intervals(capsys):
     assert by["E1"]["infeasible"] == [] and len(by["E4"]["infeasible"]) == 4
     assert main(["scenarios", "--scenario", "E9"]) == 2
     assert "unknown scenario 'E9'" in capsys.readouterr().err
+
+
+# -- the 1,000-case stress campaign on the truth plant (opt-in: pytest -m slow) ----------------
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 19 target not met yet: on the truth plant the "
+                   "ftc loses vehicles and isolates healthy sensors (docs/campaigns.md, 'The "
+                   "stress campaign on the truth plant'); strict, so a fix makes it fail here")
+def test_stress_campaign_on_the_truth_plant_loses_no_vehicle_and_isolates_nothing(request):
+    """1,000 stress cases (seed 0, ftc-fixed, 20 s) on the truth plant: no lost vehicle
+    (position estimate > 0.5 m off with healthy sensors) and no false isolation. About
+    15-25 min on two free cores; run with ``pytest -m slow tests/test_feasibility.py``."""
+    if "slow" not in (request.config.getoption("-m") or ""):
+        pytest.skip("opt-in: pytest -m slow (a 1,000-case campaign)")
+    from benchmarks.campaign_truth import run_part, summary
+
+    cases = random_cases(1000, 0, "stress", ["ftc-fixed"], plant="truth")
+    rows = []
+    for i in range(0, len(cases), 250):
+        rows += run_part(cases[i:i + 250], "truth")
+    s = summary(rows)
+    print(json.dumps({k: v for k, v in s.items() if not k.endswith("examples")}))
+    assert s["cases"] == 1000 and s["non_finite"] == 0
+    assert s["lost_vehicles"] == 0, s["lost_examples"]
+    assert s["false_isolation_cases"] == 0, s["false_isolation_examples"]
