@@ -486,6 +486,8 @@ class ControllerNode:
             "MODE": self.mode, "SAFE_REASON": self.reason,
             "OVERFLOW": int(float(est.get("overflow", 0.0)) > 0.0),
             "ACK_REJECTED": int(ack_rejected), "FAULT_FLAGS": flags,
+            # the controller's fault-tolerance mode (FTC.mode: 0 normal, 1 degraded, 2 stop)
+            "FTC_MODE": min(2, max(0, int(round(float(est.get("mode", 0.0)))))),
             "E2E_REF": int(st("REF_POINT")), "E2E_POS": int(st("GNSS_POS")),
             "E2E_HEAD": int(st("GNSS_HEAD")), "E2E_WHEEL": int(st("WHEEL_ENC")),
             "SCAN": self.scan_count & 0xFFFF}, t)
