@@ -15,6 +15,7 @@ scan:
   (``DIAG_X_HAT_0/1``) and the true position over the scans at which no sensor fault of the
   case is active on any channel, from 1 s on (the estimate starts from the first sample);
   lost when it exceeds ``LOST_M`` = 0.5 m;
+  also over the healthy scans before any fault has started (``lost_before_any_fault``);
 * **false isolation**: a channel flag (status bit 2 + channel) raised while that channel has
   had no sensor fault yet (none started at or before that scan).
 
@@ -64,8 +65,10 @@ def run_part(cases, plant: str) -> list[dict]:
     T = DEFAULT.timing.controller_period
     N = int(round(cases[0].duration / T)) + 1
     healthy, started = _masks(cases, N, T)
+    before = healthy & ~started.any(axis=0)   # healthy, and no fault has started yet
     B = len(cases)
     est_err = np.zeros(B)
+    est_err_before = np.zeros(B)
     false_iso = [dict() for _ in range(B)]
     ix = {}
 
@@ -79,6 +82,7 @@ def run_part(cases, plant: str) -> list[dict]:
         d = np.hypot(ex, ey)
         d = np.where(np.isfinite(d), d, np.inf)
         np.maximum(est_err, np.where(healthy[k], d, 0.0), out=est_err)
+        np.maximum(est_err_before, np.where(before[k], d, 0.0), out=est_err_before)
         s = O[ix["S"]]
         for i, ch in enumerate(CHANNELS):
             bad = (((s >> (i + 2)) & 1) == 1) & ~started[i, k]
@@ -94,6 +98,8 @@ def run_part(cases, plant: str) -> list[dict]:
                     "max_pos_err_ss_m": float(m["max_pos_err_ss_m"]),
                     "max_est_err_healthy_m": float(est_err[j]),
                     "lost": bool(est_err[j] > LOST_M),
+                    "max_est_err_before_faults_m": float(est_err_before[j]),
+                    "lost_before_faults": bool(est_err_before[j] > LOST_M),
                     "false_isolations": false_iso[j],
                     "sensor_faults": [f"{f.kind}@{f.channel}" for f in c.schedule.sensor],
                     "actuator_faults": [f"{f.side} eta {f.eta:g}"
@@ -113,6 +119,7 @@ def summary(rows: list[dict]) -> dict:
                                  "max": float(fin.max()) if len(fin) else math.nan},
             "over_0.2_m": int((fin > 0.2).sum()), "over_1_m": int((fin > 1.0).sum()),
             "lost_vehicles": len(lost), "lost_without_sensor_faults": len(lost_clean),
+            "lost_before_any_fault": sum(1 for r in rows if r.get("lost_before_faults")),
             "false_isolation_cases": len(fiso),
             "false_isolations_by_channel": {ch: sum(1 for r in rows
                                                     if ch in r["false_isolations"])
