@@ -1,0 +1,123 @@
+"""The FTC against the truth plant (issue 19, docs/ftc.md §4): model mismatch, torque
+saturation and actuator loss are not read as sensor faults, the estimate stays with the truth,
+an unobservable pose is a controlled stop reported as such, and the stuck-encoder test.
+
+Fast cases only (about 40 s on one core); the seeds 0-14 measurements are in docs/ftc.md §4.
+"""
+
+import numpy as np
+import pytest
+
+from firmware_model.controllers import make_controller
+from firmware_model.programs.registry import make_fixed_controller
+from firmware_model.reference.ftc import MODE_DEGRADED, MODE_NORMAL, MODE_STOP, pose_observable
+from hil.sim.faults import FaultSchedule, SensorFault
+from hil.sim.runner import run
+from hil.sim.scenarios import SCENARIOS
+
+CHANNELS = ("x", "y", "theta", "omega_l", "omega_r")
+
+
+def _est_error(res, t_from):
+    tr = res.trace
+    E = tr.estimates
+    xh = E["x_hat"] if "x_hat" in E else np.stack([E[f"x_hat_{i}"] for i in range(6)], 1)
+    e = np.hypot(xh[:, 0] - tr.state[:, 0], xh[:, 1] - tr.state[:, 1])
+    return float(e[tr.t >= t_from].max())
+
+
+def _status_flags(ctrl) -> set:
+    st = int(ctrl.exe.O[ctrl._outputs["STATUS"]])
+    return {ch for i, ch in enumerate(CHANNELS) if st >> (i + 2) & 1}
+
+
+def test_truth_e1_turning_resistance_is_not_a_sensor_fault():
+    """Before issue 19 the start-up on the truth plant (big track slip, a heading estimate
+    0.4 rad off for seconds) made theta, then y and x, alarm at 9.1, 12.1 and 24.6 s, and
+    the estimate went 2.4 m off. Now no flag, and the estimate stays within 0.5 m."""
+    ctrl = make_controller("ftc")
+    res = run(SCENARIOS["E1"], ctrl, seed=0, plant="truth", duration=25.0)
+    assert ctrl.flag_times == {}
+    assert ctrl.mode == MODE_NORMAL
+    assert _est_error(res, 1.0) < 0.5
+
+
+def test_truth_e3_motor_loss_at_the_torque_limit_is_not_a_sensor_fault():
+    """E3 on the truth plant (right motor at 60 %, commands at the limit for long stretches):
+    before issue 19 both wheels, theta, x and y alarmed from 29.9 s and the vehicle was lost
+    (340 m). The program (ftc-fixed, C back end) raises no flag and its estimate stays within
+    0.5 m once the start-up is over."""
+    ctrl = make_fixed_controller("ftc", backend="c")
+    res = run(SCENARIOS["E3"], ctrl, seed=0, plant="truth", duration=40.0)
+    assert _status_flags(ctrl) == set()
+    assert float(res.trace.estimates["mode"][-1]) == MODE_NORMAL
+    assert _est_error(res, 10.0) < 0.5
+    assert ctrl.saturations() == []
+
+
+def test_pose_observability_rule():
+    ok = [False] * 5
+    assert pose_observable(ok)
+    for i in range(5):
+        one = list(ok)
+        one[i] = True
+        assert pose_observable(one), CHANNELS[i]   # any single channel: still observable
+    assert not pose_observable([True, False, True, False, False])   # x with the heading
+    assert not pose_observable([False, True, True, False, False])   # y with the heading
+    assert not pose_observable([False, False, False, True, True])   # both wheels
+    assert pose_observable([True, True, False, True, False])        # GNSS position + a wheel
+
+
+@pytest.mark.parametrize("name", ["ftc", "ftc-fixed"])
+def test_unobservable_pose_is_a_controlled_stop(name):
+    """A GNSS X step at 12 s, then a heading step at 14 s: both are flagged, the first leaves
+    the pose observable (degraded), the second does not: the controller stops the vehicle and
+    says so (estimates()["mode"]; the program's DIAG_MODE and STATUS bit 8)."""
+    sc = SCENARIOS["E1"].with_faults(FaultSchedule(sensor=(
+        SensorFault(kind="bias", channel="x", start=12.0, value=1.0),
+        SensorFault(kind="bias", channel="theta", start=14.0, value=0.5))))
+    ctrl = (make_controller("ftc") if name == "ftc"
+            else make_fixed_controller("ftc", backend="c"))
+    res = run(sc, ctrl, seed=0, duration=20.0)
+    mode = np.asarray(res.trace.estimates["mode"])
+    t = res.trace.t
+    assert mode[t < 12.0].max() == MODE_NORMAL
+    assert mode[(t > 12.5) & (t < 14.0)].min() == MODE_DEGRADED
+    assert mode[t > 14.5].min() == MODE_STOP
+    v_end = res.trace.state[-1, 3]
+    assert abs(v_end) < 0.05 and abs(res.trace.state[-1, 5]) < 0.05   # stopped
+    if name == "ftc":
+        assert set(ctrl.flag_times) == {"x", "theta"}
+    else:
+        assert _status_flags(ctrl) == {"x", "theta"}
+        assert int(ctrl.exe.O[ctrl._outputs["STATUS"]]) >> 8 & 1
+
+
+def test_stuck_encoder_torque_against_speed():
+    """FTC._stuck_test: a reading frozen for stuck_scans new samples is implausible only if
+    the side's applied torque moved by more than stuck_torque meanwhile (a wheel at constant
+    speed may read the same count for a long time)."""
+    ctrl = make_controller("ftc")
+    g = ctrl.gains
+    y = [0.0, 0.0, 0.0, 20.0, 20.0]
+    new = [True] * 5
+    ctrl.u, ctrl.eta = (10.0, 10.0), (1.0, 1.0)
+    for k in range(100):        # the filtered torque settles at 10 N m, the readings live
+        ctrl._stuck_test([0.0, 0.0, 0.0, 20.0 + 0.307 * (k % 2), 20.0 - 0.307 * (k % 2)], new)
+    for _ in range(200):        # constant torque, frozen readings: consistent
+        assert ctrl._stuck_test(y, new) == [False, False]
+    fired = None
+    for k in range(200):        # the left torque rises to 30 N m, the reading stays frozen
+        ctrl.u = (30.0, 10.0)
+        out = ctrl._stuck_test(y, new)
+        assert not out[1]
+        if out[0] and fired is None:
+            fired = k
+    assert fired is not None and fired < 2 * g.stuck_scans
+    ctrl.reset()
+    ctrl.u, ctrl.eta = (10.0, 10.0), (1.0, 1.0)
+    for k in range(400):        # the same torque step with a live reading: no alarm
+        if k == 100:
+            ctrl.u = (30.0, 10.0)
+        yk = [0.0, 0.0, 0.0, 20.0 + 0.307 * (k % 2), 20.0 - 0.307 * (k % 2)]
+        assert ctrl._stuck_test(yk, new) == [False, False]
