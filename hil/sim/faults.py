@@ -450,17 +450,16 @@ class SensorFaultInjector:
         self.rng = rng
         self._stuck: dict[int, float] = {}
         self._order = apply_order(self.faults)
+        # (n, fault, channel, its row, the row's effect) in apply order, looked up once
+        self._rows = [(n, self.faults[n], self.faults[n].index, KINDS[self.faults[n].kind],
+                       KINDS[self.faults[n].kind].effect) for n in self._order]
 
     def apply(self, t: float, values: list[float], valid: list[bool], group) -> None:
         """Modify ``values`` and ``valid`` in place for the channels in ``group``."""
         stuck_now = []
-        for n in self._order:
-            f = self.faults[n]
-            i = f.index
+        for n, f, i, kind, effect in self._rows:
             if i not in group:  # another sensor's call: leave its faults (and stuck values) alone
                 continue
-            kind = KINDS[f.kind]
-            effect = kind.effect
             if not f.active(t):
                 if effect == "hold":
                     self._stuck.pop(n, None)
