@@ -157,6 +157,11 @@ def _intervals(t, mask, dt):
     return out
 
 
+#: the fault bands' colours: neither gold (HOLD) nor red (safe state)
+FAULT_PALETTE = ("tab:blue", "tab:green", "tab:purple", "tab:cyan", "tab:brown", "tab:pink",
+                 "tab:olive", "navy")
+
+
 def plot_hil(result, path: str | Path) -> Path:
     """The figure of a HIL run (``tmv-ftc hil --log x.asc`` writes it as ``x.png``): the
     trajectory, the position and heading errors and the controller's mode over time, with
@@ -167,11 +172,8 @@ def plot_hil(result, path: str | Path) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
 
-
-    run = result.run
-    tr = run.trace
+    tr = result.run.trace
     t = tr.t
     dt = float(t[1] - t[0]) if len(t) > 1 else 0.01
     t_end = float(t[-1] + dt)
@@ -180,6 +182,23 @@ def plot_hil(result, path: str | Path) -> Path:
         modes = np.full(len(t), Mode.RUN, dtype=np.int8)
     safe = _intervals(t, modes >= Mode.SAFE_STOP, dt)
     hold = _intervals(t, modes == Mode.HOLD, dt)
+    faults, whole = _hil_faults(result, t, t_end)
+
+    fig, axes = plt.subplots(2, 2, figsize=(14, 8.2))
+    _hil_panels(axes.flat, result.run, modes, safe)
+    labels = _hil_shading(axes.flat[1:], t, t_end, hold, safe, faults)
+    _hil_legend_and_title(fig, result, labels, hold, whole)
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _hil_faults(result, t, t_end: float) -> tuple[list, list]:
+    """The fault intervals ``(label, start, end)`` of a HIL run (its bus faults, and the
+    scenario's sensor/actuator faults that do not last the whole run), and the names of the
+    faults that do."""
     faults, whole = [], []
     for f in result.faults:
         what = f.kind if f.kind in ("babble", "bus_off") else f"{f.kind} {f.message}"
@@ -193,9 +212,15 @@ def plot_hil(result, path: str | Path) -> Path:
                 whole.append(name)
             else:
                 faults.append((f"scenario: {name}", f.start, f.end or t_end))
+    return faults, whole
 
-    fig, axes = plt.subplots(2, 2, figsize=(14, 8.2))
-    ax_xy, ax_e, ax_h, ax_m = axes.flat
+
+def _hil_panels(axes, run, modes, safe) -> None:
+    """plot_hil's four panels: (a) trajectory with its safe stops, (b) position error,
+    (c) heading error, (d) controller mode."""
+    ax_xy, ax_e, ax_h, ax_m = axes
+    tr = run.trace
+    t = tr.t
     c = COLORS.get(run.controller, "tab:red")
     ax_xy.plot(tr.ref[:, 0], tr.ref[:, 1], "k--", lw=1.2, label="reference")
     ax_xy.plot(tr.state[:, 0], tr.state[:, 1], color=c, lw=1.0, label=run.controller)
@@ -215,44 +240,49 @@ def plot_hil(result, path: str | Path) -> Path:
     ax_m.step(t, modes, where="post", color="k", lw=1.0)
     ax_m.set(xlabel="t [s]", ylabel="controller mode", title="(d) controller mode",
              yticks=range(len(Mode.NAMES)), yticklabels=Mode.NAMES, ylim=(-0.5, 4.5))
-    # faults: a band along the top of each time axis (never hidden by the HOLD/safe-state
-    # shading, which spans the whole height), in colours that are neither gold nor red,
-    # with an edge so that a 50 ms fault is still visible over a long run
-    palette = ("tab:blue", "tab:green", "tab:purple", "tab:cyan", "tab:brown", "tab:pink",
-               "tab:olive", "navy")
+
+
+def _hil_shading(time_axes, t, t_end: float, hold, safe, faults) -> dict:
+    """Shade the HOLD and safe-state intervals over the whole height of each time axis, and
+    the faults as a band along its top (never hidden by that shading), with an edge so that
+    a 50 ms fault is still visible over a long run; returns fault label -> colour."""
     labels = {}
-    for ax in (ax_e, ax_h, ax_m):
+    for ax in time_axes:
         for a, b in hold:
             ax.axvspan(a, b, color="gold", alpha=0.45, lw=0)
         for a, b in safe:
             ax.axvspan(a, b, color="tab:red", alpha=0.18, lw=0)
         for name, a, b in faults:
-            col = labels.setdefault(name, palette[len(labels) % len(palette)])
+            col = labels.setdefault(name, FAULT_PALETTE[len(labels) % len(FAULT_PALETTE)])
             ax.axvspan(a, b, ymin=0.9, ymax=1.0, facecolor=col, edgecolor=col, lw=1.5,
                        alpha=0.8)
             ax.axvline(a, color=col, lw=0.8, ls="--", alpha=0.8)
         ax.grid(True, alpha=0.3)
         ax.set_xlim(t[0], t_end)
+    return labels
+
+
+def _hil_legend_and_title(fig, result, labels: dict, hold, whole) -> None:
+    """plot_hil's legend (a patch per fault, HOLD, safe state) and its title (scenario,
+    controller, seed, how the run ended; the faults that last the whole run)."""
+    from matplotlib.patches import Patch
+
+    b = result.bus
     handles = [Patch(color=col, alpha=0.8, label=f"fault (top band), {name}")
                for name, col in labels.items()]
     handles.append(Patch(color="gold", alpha=0.6, label=f"HOLD ({len(hold)} intervals, "
-                         f"{result.bus.get('time_in_hold_s', 0.0):g} s)"))
+                         f"{b.get('time_in_hold_s', 0.0):g} s)"))
     handles.append(Patch(color="tab:red", alpha=0.3, label="safe state (SAFE_STOP/"
-                         f"SAFE_STOPPED, {result.bus.get('time_in_safe_state_s', 0.0):g} s)"))
+                         f"SAFE_STOPPED, {b.get('time_in_safe_state_s', 0.0):g} s)"))
     fig.legend(handles=handles, loc="lower center", ncol=min(4, len(handles)), fontsize=8,
                frameon=False)
-    b = result.bus
+    run = result.run
     title = (f"HIL {run.scenario}: controller {run.controller}, seed {run.seed}; ended "
              f"{b.get('controller_mode', '?')}, safe-state entries "
              f"{b.get('safe_state_entries', 0)}, frames dropped {b.get('frames_dropped', 0)}")
     if whole:
         title += "\nwhole run: " + ", ".join(whole)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
-    path = Path(path)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
 
 
 def write_outputs(result, log_path: str | Path) -> dict:
