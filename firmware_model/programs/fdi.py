@@ -41,12 +41,12 @@ def warmup_updates(t_warmup: float, period: float) -> int:
 
 def fdi_block(p: ProgramBuilder, params, gains, y, new, x, f_p, f_w, armed: Sig,
               running: Sig, faulty, u_f, u_eff):
-    """Returns (valid', f_p', faulty', (sin, cos)): the channels the observer may use this
+    """Returns (valid', f_p', faulty', (sin, cos), u_eff_f): the channels the observer may use this
     scan, the position-fault estimate, the latched fault flags, and sin/cos of the heading
     estimate x[2] (the observer's first step needs the same values and takes these).
     ``running``: the estimator has started (the tests only run then). ``u_f``: each side's
     low-passed |torque command| of the last scan (the arming's); ``u_eff``: eta_hat u of the
-    last scan (the stuck-encoder test).
+    last scan (the stuck-encoder test); ``u_eff_f``: that torque low-passed (this scan's).
     Equations: MODEL.md §4 (sensor faults), docs/ftc.md §4.
     """
     veh = params.vehicle
@@ -135,17 +135,17 @@ def fdi_block(p: ProgramBuilder, params, gains, y, new, x, f_p, f_w, armed: Sig,
             fp[i] = select(jump, (f_p[i] + jumps[i]).clamp(-Rp[i], Rp[i]), f_p[i])
             flags[i] = faulty[i] | jump
             valid[i] = new[i] & ~(armed & ~fired[i] & pending[i])
-        stuck = _stuck_test(p, g, T, y, new, running, u_eff)
+        stuck, u_eff_f = _stuck_test(p, g, T, y, new, running, u_eff)
         for j in (0, 1):
             i = 3 + j
             w = abs(y[i])
-            env = (w * p.const(g.slip_envelope) + p.const(g.slip_margin)
+            env = (w * p.const(g.slip_envelope + g.skid_envelope) + p.const(g.slip_margin)
                    + u_f[j] * p.const(g.slip_torque))
             envelope = ~held[i] & (abs(f_w[j]) > env)
             flag = armed & (fired[i] | envelope | stuck[j])
             flags[i] = faulty[i] | flag
             valid[i] = new[i] & ~(armed & (flags[i] | pending[i]))
-    return valid, fp, flags, (s, c)
+    return valid, fp, flags, (s, c), u_eff_f
 
 
 def _stuck_test(p: ProgramBuilder, g, T: float, y, new, running: Sig, u_eff):
@@ -159,6 +159,7 @@ def _stuck_test(p: ProgramBuilder, g, T: float, y, new, running: Sig, u_eff):
     n_st = float(g.stuck_scans)
     zero = p.const(0.0, frac=0)
     out = []
+    filtered = []
     for j in (0, 1):
         side = "lr"[j]
         uf = p.state(f"stuck_torque_{side}", -40.0, 40.0, doc="low-passed eta_hat u")
@@ -168,7 +169,9 @@ def _stuck_test(p: ProgramBuilder, g, T: float, y, new, running: Sig, u_eff):
                        doc="last wheel reading")
         seen = p.state(f"stuck_seen_{side}", boolean=True, doc="a reading was stored")
         uf_n = limit(-40.0, uf + (u_eff[j] - uf) * p.const(a), 40.0)
-        uf.next(select(running, uf_n, uf))
+        uf_cur = select(running, uf_n, uf)
+        uf.next(uf_cur)
+        filtered.append(uf_cur)
         test = running & new[3 + j]
         same = seen & y[3 + j].eq(prev)
         n_n = select(same, minimum(n + p.const(1.0, frac=0), n_st), zero)
@@ -178,5 +181,5 @@ def _stuck_test(p: ProgramBuilder, g, T: float, y, new, running: Sig, u_eff):
         seen.next(seen | test)
         moved = abs((uf_n - select(same, u0, uf_n)).clamp(-80.0, 80.0)) > p.const(g.stuck_torque)
         out.append(test & (n_n >= p.const(n_st, frac=0)) & moved)
-    return out
+    return out, filtered
 

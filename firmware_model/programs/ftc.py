@@ -114,8 +114,8 @@ def build(params, gains, target=S7_1200, gainset=None):
     # zero until the estimator runs).
     y_run = [select(started, y[i], xs[i]) for i in range(3)] + \
         [select(started, y[3 + j], p.const(0.0)) for j in (0, 1)]
-    valid, fp, flags, sc_x2 = fdi_block(p, params, gains, y_run, new, xs, fps, fws, armed,
-                                        started, faulty, arm_u, u_eff)
+    valid, fp, flags, sc_x2, u_eff_f = fdi_block(p, params, gains, y_run, new, xs, fps, fws,
+                                                 armed, started, faulty, arm_u, u_eff)
     with p.enabled(started):
         sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices)
         x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
@@ -127,9 +127,12 @@ def build(params, gains, target=S7_1200, gainset=None):
     fw_new = [select(started, fw_o[j], fws[j]) for j in (0, 1)]
 
     # the sides whose efficiency estimate is held (FTC._eta_hold): all while a low-passed
-    # command is at its limit or the vehicle is not tracking, and a braking side
+    # command is at its limit, the vehicle is not tracking or a side's applied torque is above
+    # the trust torque (FTC._spinning), and a braking side
     ulim = p.const(0.98 * lim)
-    hold_all = (arm_u[0] >= ulim) | (arm_u[1] >= ulim) | ~tracking
+    trust = p.const(gains.wheel_trust_torque)
+    hold_all = ((arm_u[0] >= ulim) | (arm_u[1] >= ulim) | ~tracking
+                | (abs(u_eff_f[0]) > trust) | (abs(u_eff_f[1]) > trust))
     r, hB = veh.r, veh.half_B
     eta_hold = []
     for j, sign in ((0, -1.0), (1, 1.0)):

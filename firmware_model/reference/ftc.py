@@ -54,9 +54,14 @@ def pose_observable(faulty) -> bool:
 
 @dataclass(frozen=True)
 class FTCGains(TrackingGains):
-    #: Plausible slip envelope: a wheel channel whose f_w exceeds slip_envelope x |Omega| +
-    #: slip_margin is declared faulty (the slip model of the plant stays below 0.05).
+    #: Plausible slip envelope: a wheel channel whose f_w exceeds (slip_envelope +
+    #: skid_envelope) x |Omega| + slip_margin + slip_torque x |u|_f is declared faulty.
+    #: skid_envelope (issue 19): f_w also holds what the estimator's velocity error leaves
+    #: after a skid; on truth E4 seed 1 it held 2.8 and 3.7 rad/s at 20 and 28 rad/s with
+    #: healthy encoders (docs/ftc.md §4). A separate field because the tuned-gains file
+    #: records slip_envelope = 0.08 with every tuned set.
     slip_envelope: float = 0.08
+    skid_envelope: float = 0.12
     slip_margin: float = 0.5
     #: ... plus slip_torque [rad/s per N m] x the side's low-passed |torque command|: the
     #: slip grows with the traction force (docs/ftc.md §4, "what a flag needs").
@@ -272,7 +277,8 @@ class FTC(Controller):
             else:
                 j = i - 3
                 w = abs(y[i])
-                env = g.slip_envelope * w + g.slip_margin + g.slip_torque * self._u_f[j]
+                env = ((g.slip_envelope + g.skid_envelope) * w + g.slip_margin
+                       + g.slip_torque * self._u_f[j])
                 off = not hold[i] and abs(obs.f_w[j]) > env
                 if fired[i] or off or stuck[j]:
                     self._flag(i)
@@ -287,10 +293,17 @@ class FTC(Controller):
         track of a turn, where an unmodelled turning resistance reads as a weak motor)."""
         lim = 0.98 * self.params.vehicle.tau_max
         u = self.u
-        if self._u_f[0] >= lim or self._u_f[1] >= lim or self._err >= self.gains.arm_error:
+        if (self._u_f[0] >= lim or self._u_f[1] >= lim or self._err >= self.gains.arm_error
+                or self._spinning(0) or self._spinning(1)):
             return (True, True)
         C = self.obs.Cw
         return tuple(u[j] * (C[j][3] * x[3] + C[j][5] * x[5]) < 0.0 for j in (0, 1))
+
+    def _spinning(self, j: int) -> bool:
+        """Is side j's estimated applied torque |eta_hat u|, low-passed, above
+        ``wheel_trust_torque``? Its track may then slip or spin, and eta_hat is held
+        (docs/ftc.md §3)."""
+        return abs(self._u_eff_f[j]) > self.gains.wheel_trust_torque
 
     def _wheels_held(self) -> list[bool]:
         """Per side: do the actuators explain the wheel's residual? While the side's torque
