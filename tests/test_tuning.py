@@ -1,45 +1,137 @@
-"""The fair tuning procedure: deterministic, budgeted, and its committed output is traceable."""
+"""The fair tuning procedure: one cost (E1 + E2), one bound rule, one budget for every
+controller; deterministic, and its committed output traceable and within those rules."""
 
 import json
+import re
 
-from firmware_model.controllers import TUNED_GAINS_FILE, make_controller
-from hil.campaign.tuning import POPULATION, cost, save_tuned, tune
+import pytest
+
+from firmware_model.controllers import BASE_CONTROLLERS, TUNED_GAINS_FILE, make_controller
+from hil.campaign import tuning
+from hil.campaign.tuning import CASCADE_CAPS, OUTER_LOOP, POPULATION, cost, search_space
+from hil.cli import main
 
 
 def test_tune_is_deterministic_and_respects_the_budget():
-    a = tune("smc", budget=POPULATION, seed=3, duration=4.0)
-    b = tune("smc", budget=POPULATION, seed=3, duration=4.0)
+    a = tuning.tune("smc", budget=POPULATION, seed=3, duration=4.0)
+    b = tuning.tune("smc", budget=POPULATION, seed=3, duration=4.0)
     assert a["gains"] == b["gains"] and a["cost"] == b["cost"]
-    n_tuned = 7  # SMC's free gains; DE's initial population is ceil(POPULATION / 7) * 7
-    assert a["evaluations"] == -(-POPULATION // n_tuned) * n_tuned
+    # the same population for every controller, whatever its number of free gains
+    assert a["evaluations"] == POPULATION == a["population"]
+    assert a["scenarios"] == ["E1", "E2"] and a["sim_seed"] in tuning.DEVELOPMENT_SEEDS
     # the best gain set's cost is reproducible from the gains alone
     assert cost("smc", a["gains"], duration=4.0) == a["cost"]
 
 
 def test_tuning_improves_on_bad_gains():
     bad = {"k_x": 0.06, "k_y": 0.02, "k_theta": 0.06}
-    res = tune("smc", budget=POPULATION * 2, seed=0, duration=15.0)
-    assert res["cost"] < cost("smc", bad, duration=15.0)
+    res = tuning.tune("smc", budget=POPULATION * 2, seed=0, duration=10.0)
+    assert res["evaluations"] == 2 * POPULATION
+    assert res["cost"] < cost("smc", bad, duration=10.0)
+
+
+def test_cost_sees_the_noise():
+    # the cost is E1's plus E2's: the noisy scenario must weigh in (a noise-blind cost was
+    # how the baselines got gains that a 0.5 m GNSS noise breaks)
+    g = {"k_x": 1.0, "k_y": 1.0, "k_theta": 2.0}
+    j = cost("smc", g, duration=6.0)
+    e1 = tuning._run_cost("smc", g, "E1", tuning.DEFAULT, 0, 6.0)
+    e2 = tuning._run_cost("smc", g, "E2", tuning.DEFAULT, 0, 6.0)
+    assert j == pytest.approx(e1 + e2) and e1 > 0 and e2 > 0 and e2 != e1
+
+
+def test_cost_refuses_held_out_seeds():
+    with pytest.raises(ValueError, match="held out"):
+        cost("pid", {}, seed=5, duration=1.0)
+
+
+@pytest.mark.parametrize("name", BASE_CONTROLLERS)
+def test_every_controller_has_the_same_bound_rule(name):
+    space = search_space(name)
+    roles = OUTER_LOOP[name]
+    assert {"position", "heading"} <= set(roles.values())
+    for gain, role in roles.items():
+        lo, hi = space[gain]
+        assert lo < hi <= CASCADE_CAPS[role], (name, gain)
+    assert set(space) == set(make_controller(name).gains.TUNED)
+    assert tuning.population(name) == POPULATION
 
 
 def test_save_tuned_merges_and_records_command(tmp_path):
     path = tmp_path / "g.json"
-    save_tuned("pid", {"gains": {"kp": 1.0}, "cost": 0.1}, "tmv-ftc tune --controller pid",
+    tuning.save_tuned("pid", {"gains": {"kp": 1.0}, "cost": 0.1}, "tmv-ftc tune --controller pid",
                path=path)
-    save_tuned("smc", {"gains": {"k_x": 1.0}, "cost": 0.2}, "tmv-ftc tune --controller smc",
+    tuning.save_tuned("smc", {"gains": {"k_x": 1.0}, "cost": 0.2}, "tmv-ftc tune --controller smc",
                path=path)
     data = json.loads(path.read_text())
     assert set(data["controllers"]) == {"pid", "smc"}
     assert data["controllers"]["pid"]["command"] == "tmv-ftc tune --controller pid"
+    assert [p.name for p in tmp_path.iterdir()] == ["g.json"]  # no temporary file left
 
 
-def test_committed_tuned_gains_are_used_and_reproducible_by_command():
+#: The controllers whose committed gains come from the fair procedure (docs/experiments.md §8).
+#: ekf and ftc still carry the earlier E1-only tuning (their outer-loop bounds were already the
+#: cascade rule); they join here when re-tuned (§8.5).
+FAIRLY_TUNED = ("pid", "smc")
+
+
+def test_committed_tuned_gains_are_fair_used_and_reproducible_by_command():
     data = json.loads(TUNED_GAINS_FILE.read_text())
-    for name in ("pid", "smc"):
+    budgets = set()
+    for name in FAIRLY_TUNED:
         entry = data["controllers"][name]
         assert entry["command"].startswith(f"tmv-ftc tune --controller {name} ")
-        assert entry["scenario"] == "E1"
+        assert entry["scenarios"] == ["E1", "E2"]
+        assert entry["sim_seed"] in tuning.DEVELOPMENT_SEEDS
+        assert entry["population"] == POPULATION
+        budgets.add((entry["budget"], entry["seed"]))
+        for gain, (lo, hi) in search_space(name).items():
+            assert lo <= entry["gains"][gain] <= hi, (name, gain)
         ctrl = make_controller(name)
         assert ctrl.gain_source == TUNED_GAINS_FILE.name
         for k, v in entry["gains"].items():
             assert getattr(ctrl.gains, k) == v
+    assert len(budgets) == 1  # the same budget and optimiser seed for all
+
+
+@pytest.mark.parametrize("argv, pattern", [
+    (["tune", "--evaluate", "5-x"], r"argument --evaluate: expected seeds A-B"),
+    (["tune", "--evaluate", "14-5"], r"argument --evaluate: expected seeds A-B"),
+    (["tune", "--evaluate", "0-4", "--write"], r"--evaluate writes no gains"),
+    (["tune", "--evaluate", "0-4", "--gains", "/nonexistent.json"],
+     r"--gains '/nonexistent.json': is not a tuned-gains JSON file"),
+    (["tune", "--gains", "g.json", "--dry-run"], r"--gains goes with --evaluate only"),
+])
+def test_tune_cli_refuses_bad_input_before_work(argv, pattern, monkeypatch, capsys):
+    def reached(*a, **k):
+        raise AssertionError("long work started before validation refused the input")
+
+    monkeypatch.setattr(tuning, "tune", reached)
+    monkeypatch.setattr(tuning, "evaluate", reached)
+    try:
+        rc = main(argv)
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2 and "Traceback" not in err
+    assert re.search(pattern, err), err
+
+
+def test_tune_cli_evaluate_reports_worst_and_mean(monkeypatch, capsys):
+    seen = {}
+
+    def fake(name, scenarios, seeds, gains=None, workers=1):
+        seen[name] = list(seeds)
+        return {sc: {"worst": 0.5, "mean": 0.25} for sc in scenarios}
+
+    monkeypatch.setattr(tuning, "evaluate", fake)
+    assert main(["tune", "--controller", "pid", "--evaluate", "5-14", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert seen == {"pid": list(range(5, 15))} and out["seeds"] == [5, 14]
+    assert out["max_pos_err_ss_m"]["pid"]["E4"] == {"worst": 0.5, "mean": 0.25}
+
+
+def test_evaluate_runs_the_seeds():
+    res = tuning.evaluate("pid", ("E1",), range(0, 2))
+    one = tuning._one_run(("pid", None, "E1", 1))
+    assert res["E1"]["worst"] >= one and res["E1"]["mean"] <= res["E1"]["worst"]
