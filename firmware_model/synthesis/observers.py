@@ -134,8 +134,73 @@ def run_synthesis(params: Params = DEFAULT, spec: SynthesisSpec | None = None) -
     """
     spec = SynthesisSpec() if spec is None else spec
     t_start = time.perf_counter()
+    f = _design_frame(params, spec)
+    obs: dict = {}
+    report: dict = {"observers": obs}
+    P_x, L_x, obs["state"] = _state_observer(f)
+    P_d, L_d, obs["disturbance"] = _disturbance_observer(f, L_x)
+    P_w, L_w, obs["wheel_fault"] = _wheel_fault_observer(f, L_x, L_d)
+    # 4. Position-sensor fault residual filter: f_p' = L_p (y_p - C_p x_hat - f_p), error
+    #    e' = -L_p e: He(P (-L_p)) <= -2 alpha_p P, rotation-invariant (diag(l, l, l_theta)).
+    P_p, L_p, info_p = _solve_constant("position_fault", spec, spec.alpha_p,
+                                       [np.eye(3)], structure="xy_theta")
+    obs["position_fault"] = _constant_report(P_p, [-L_p], spec.alpha_p, info_p, L_p)
+    P_e, K_eta, obs["efficiency"] = _efficiency_observer(f)
+    report["composite"] = _composite_report(f, L_x, L_d, L_w, params.timing.controller_period)
+    etas = {
+        "x": 2.0 * obs["state"]["decay_rate_moving"],
+        "d": 2.0 * obs["disturbance"]["decay_rate_moving"],
+        "p": 2.0 * obs["position_fault"]["decay_rate"],
+        "w": 2.0 * obs["wheel_fault"]["decay_rate_moving"],
+    }
+    report["small_gain"] = small_gain_sum(etas)
+    report["small_gain_design"] = _small_gain_design(
+        f, etas, {"x": P_x, "d": P_d, "w": P_w}, (L_x, L_d, L_w), P_p, L_p)
+    report["samples"] = {"n_points": len(f.samples), "n_check_points": len(f.checks),
+                         "vy_samples": "{-b, 0, b}"}
+    report["synthesis_time_s"] = round(time.perf_counter() - t_start, 3)
+
+    Ld_full = np.zeros((len(f.vxa), len(f.wa), 6, 5))
+    for j, r in enumerate(spec.disturbance_rows):
+        Ld_full[:, :, r, :] = L_d[:, :, j, :]
+    tables = {"L_x": L_x, "L_d": Ld_full, "L_w": L_w}
+    constants = {"L_p": L_p, "K_eta": K_eta}
+    lyap = {"P_x": P_x, "P_d": P_d, "P_w": P_w, "P_p": P_p, "P_eta": P_e}
+    return SynthesisResult(f.vxa, f.wa, tables, constants, lyap, report)
+
+
+@dataclass
+class _DesignFrame:
+    """What ``run_synthesis``'s observer designs share: the design model, the grid and its
+    samples, and the scalings (state ``Dx``, outputs ``Sy``, disturbances ``Dd``, wheel
+    faults ``Dw``)."""
+
+    spec: SynthesisSpec
+    veh: Vehicle
+    ss: float
+    vxa: np.ndarray
+    wa: np.ndarray
+    samples: list
+    checks: list
+    C: np.ndarray
+    Sy: np.ndarray
+    iSy: np.ndarray
+    Dx: np.ndarray
+    E: np.ndarray
+    Dd: np.ndarray
+    Dw: np.ndarray
+
+    def interp(self, T, vx, w):
+        return interpolate_table(T, self.vxa, self.wa, vx, w)
+
+    def composite(self, L_x, L_d, L_w, vx, vy, w):
+        """The coupled error dynamics of the state, disturbance and wheel-fault observers."""
+        return composite_closed_loop(self.veh, self.interp(L_x, vx, w), self.interp(L_d, vx, w),
+                                     self.interp(L_w, vx, w), self.E, vx, vy, w, self.ss)
+
+
+def _design_frame(params: Params, spec: SynthesisSpec) -> _DesignFrame:
     veh = spec.model_vehicle(params)
-    ss = spec.side_slip
     vxa, wa = grid_axes(spec)
     samples = sample_points(veh, spec)
     checks = check_points(veh, spec)
@@ -145,23 +210,22 @@ def run_synthesis(params: Params = DEFAULT, spec: SynthesisSpec | None = None) -
     if Dx.shape != (6,):
         raise ValueError(f"state_scale must have 6 entries, got {spec.state_scale!r}")
     E = disturbance_matrix(spec)
-    nd = E.shape[1]
     if len(spec.disturbance_scale) != 3:
         raise ValueError(f"disturbance_scale needs 3 entries (v_x, v_y, omega rows), got "
                          f"{spec.disturbance_scale!r}")
     Dd = np.array([spec.disturbance_scale[r - 3] for r in spec.disturbance_rows], dtype=float)
-    Dw = Sy[3:].copy()
-    iSy = 1.0 / Sy
-    report: dict = {"observers": {}}
+    return _DesignFrame(spec, veh, spec.side_slip, vxa, wa, samples, checks, C, Sy, 1.0 / Sy,
+                        Dx, E, Dd, Sy[3:].copy())
 
-    def interp(T, vx, w):
-        return interpolate_table(T, vxa, wa, vx, w)
 
-    # 1. State observer: He(P Ab - Y Cb) + 2 alpha P <= 0, Ab = Dx^-1 A_b Dx, Cb = Sy^-1 C Dx.
-    Cb = (iSy[:, None] * C) * Dx[None, :]
+def _state_observer(f: _DesignFrame):
+    """1. State observer: He(P Ab - Y Cb) + 2 alpha P <= 0, Ab = Dx^-1 A_b Dx,
+    Cb = Sy^-1 C Dx. Returns P, the gain table (physical units) and its report."""
+    veh, spec, Dx, iSy = f.veh, f.spec, f.Dx, f.iSy
+    Cb = (iSy[:, None] * f.C) * Dx[None, :]
 
     def A_x(vx, vy, w):
-        return lpv.body_state_matrix(veh, vx, vy, w, side_slip=ss) / Dx[:, None] * Dx[None, :]
+        return lpv.body_state_matrix(veh, vx, vy, w, side_slip=f.ss) / Dx[:, None] * Dx[None, :]
 
     samples_x = sample_points(veh, spec, spec.state_near_rest_speeds)
     P_x, Lb_x, info = _solve_scheduled("state", 6, 5, veh, spec, samples_x, A_x,
@@ -169,57 +233,63 @@ def run_synthesis(params: Params = DEFAULT, spec: SynthesisSpec | None = None) -
     L_x = Dx[None, None, :, None] * Lb_x * iSy[None, None, None, :]
 
     def Acl_x(vx, vy, w):
-        Lb = interp(Lb_x, vx, w)
+        Lb = f.interp(Lb_x, vx, w)
         return A_x(vx, vy, w) - Lb @ Cb
 
-    report["observers"]["state"] = _scheduled_report(
-        veh, spec, P_x, samples_x, samples, checks, Acl_x, spec.alpha_x, spec.rest_factor_x,
-        info, L_x)
+    rep = _scheduled_report(veh, spec, P_x, samples_x, f.samples, f.checks, Acl_x,
+                            spec.alpha_x, spec.rest_factor_x, info, L_x)
+    return P_x, L_x, rep
 
-    # 2. Disturbance observer on the quasi-static residual map H_d (scaled: Sy^-1 H_d Dd).
+
+def _disturbance_observer(f: _DesignFrame, L_x):
+    """2. Disturbance observer on the quasi-static residual map H_d (scaled: Sy^-1 H_d Dd)."""
+    veh, spec, iSy, Dd = f.veh, f.spec, f.iSy, f.Dd
+    nd = f.E.shape[1]
+
     def H_d(vx, vy, w):
-        H = disturbance_residual_map(veh, interp(L_x, vx, w), E, vx, vy, w, ss)
+        H = disturbance_residual_map(veh, f.interp(L_x, vx, w), f.E, vx, vy, w, f.ss)
         return (iSy[:, None] * H) * Dd[None, :]
 
     zero_d = np.zeros((nd, nd))
-    P_d, Lb_d, info = _solve_scheduled("disturbance", nd, 5, veh, spec, samples,
+    P_d, Lb_d, info = _solve_scheduled("disturbance", nd, 5, veh, spec, f.samples,
                                        lambda *a: zero_d, H_d, spec.alpha_d,
                                        spec.rest_factor_d)
     L_d = Dd[None, None, :, None] * Lb_d * iSy[None, None, None, :]
 
     def Acl_d(vx, vy, w):
-        return -interp(Lb_d, vx, w) @ H_d(vx, vy, w)
+        return -f.interp(Lb_d, vx, w) @ H_d(vx, vy, w)
 
-    report["observers"]["disturbance"] = _scheduled_report(
-        veh, spec, P_d, samples, samples, checks, Acl_d, spec.alpha_d, spec.rest_factor_d,
-        info, L_d)
+    rep = _scheduled_report(veh, spec, P_d, f.samples, f.samples, f.checks, Acl_d,
+                            spec.alpha_d, spec.rest_factor_d, info, L_d)
+    return P_d, L_d, rep
 
-    # 3. Wheel-speed fault observer on H_w (state and disturbance quasi-static).
+
+def _wheel_fault_observer(f: _DesignFrame, L_x, L_d):
+    """3. Wheel-speed fault observer on H_w (state and disturbance quasi-static)."""
+    veh, spec, iSy, Dw = f.veh, f.spec, f.iSy, f.Dw
+
     def H_w(vx, vy, w):
-        H = wheel_residual_map(veh, interp(L_x, vx, w), interp(L_d, vx, w), E, vx, vy, w, ss)
+        H = wheel_residual_map(veh, f.interp(L_x, vx, w), f.interp(L_d, vx, w), f.E, vx, vy,
+                               w, f.ss)
         return (iSy[:, None] * H) * Dw[None, :]
 
     zero_w = np.zeros((2, 2))
-    P_w, Lb_w, info = _solve_scheduled("wheel_fault", 2, 5, veh, spec, samples,
+    P_w, Lb_w, info = _solve_scheduled("wheel_fault", 2, 5, veh, spec, f.samples,
                                        lambda *a: zero_w, H_w, spec.alpha_w,
                                        spec.rest_factor_w)
     L_w = Dw[None, None, :, None] * Lb_w * iSy[None, None, None, :]
 
     def Acl_w(vx, vy, w):
-        return -interp(Lb_w, vx, w) @ H_w(vx, vy, w)
+        return -f.interp(Lb_w, vx, w) @ H_w(vx, vy, w)
 
-    report["observers"]["wheel_fault"] = _scheduled_report(
-        veh, spec, P_w, samples, samples, checks, Acl_w, spec.alpha_w, spec.rest_factor_w,
-        info, L_w)
+    rep = _scheduled_report(veh, spec, P_w, f.samples, f.samples, f.checks, Acl_w,
+                            spec.alpha_w, spec.rest_factor_w, info, L_w)
+    return P_w, L_w, rep
 
-    # 4. Position-sensor fault residual filter: f_p' = L_p (y_p - C_p x_hat - f_p), error
-    #    e' = -L_p e: He(P (-L_p)) <= -2 alpha_p P, rotation-invariant (diag(l, l, l_theta)).
-    P_p, L_p, info_p = _solve_constant("position_fault", spec, spec.alpha_p,
-                                       [np.eye(3)], structure="xy_theta")
-    report["observers"]["position_fault"] = _constant_report(P_p, [-L_p], spec.alpha_p,
-                                                             info_p, L_p)
 
-    # 5. Efficiency observer: e' = -K G(u) e over the excited torque grid.
+def _efficiency_observer(f: _DesignFrame):
+    """5. Efficiency observer: e' = -K G(u) e over the excited torque grid."""
+    veh, spec = f.veh, f.spec
     G_list = []
     u_vertices = []
     for uL in (-veh.tau_max, -spec.u_min, spec.u_min, veh.tau_max):
@@ -228,32 +298,29 @@ def run_synthesis(params: Params = DEFAULT, spec: SynthesisSpec | None = None) -
             u_vertices.append({"tau_L": uL, "tau_R": uR})
     P_e, K_eta, info_e = _solve_constant("efficiency", spec, spec.alpha_eta, G_list,
                                          structure="full", vertices=u_vertices)
-    report["observers"]["efficiency"] = _constant_report(
-        P_e, [-K_eta @ G for G in G_list], spec.alpha_eta, info_e, K_eta)
+    rep = _constant_report(P_e, [-K_eta @ G for G in G_list], spec.alpha_eta, info_e, K_eta)
+    return P_e, K_eta, rep
 
-    # Composite of the three coupled observers (frozen-rho spectral margins).
+
+def _composite_report(f: _DesignFrame, L_x, L_d, L_w, h: float) -> dict:
+    """The composite of the three coupled observers (frozen-rho spectral margins)."""
+    veh, spec = f.veh, f.spec
     comp = []
     comp_moving = []
-    for vx, w in samples:
+    for vx, w in f.samples:
         moving = rate_factor(veh, spec, vx, w, 0.0) >= 1.0
         for vy in _vy_samples(veh, spec, vx, w):
-            m = _spectral(composite_closed_loop(
-                veh, interp(L_x, vx, w), interp(L_d, vx, w), interp(L_w, vx, w), E,
-                vx, vy, w, ss))
+            m = _spectral(f.composite(L_x, L_d, L_w, vx, vy, w))
             comp.append(m)
             if moving:
                 comp_moving.append(m)
-    comp_c = [_spectral(composite_closed_loop(
-        veh, interp(L_x, vx, w), interp(L_d, vx, w), interp(L_w, vx, w), E, vx, vy, w, ss))
-        for vx, vy, w in checks]
-    h = params.timing.controller_period
+    comp_c = [_spectral(f.composite(L_x, L_d, L_w, vx, vy, w)) for vx, vy, w in f.checks]
     rad = 0.0
-    for vx, w in samples:
+    for vx, w in f.samples:
         for vy in _vy_samples(veh, spec, vx, w):
-            M = composite_closed_loop(veh, interp(L_x, vx, w), interp(L_d, vx, w),
-                                      interp(L_w, vx, w), E, vx, vy, w, ss)
+            M = f.composite(L_x, L_d, L_w, vx, vy, w)
             rad = max(rad, float(np.abs(np.linalg.eigvals(M)).max()))
-    report["composite"] = {
+    return {
         "observers": ["state", "disturbance", "wheel_fault"],
         "decay_rate_spectral_min": float(min(min(comp), min(comp_c))),
         "decay_rate_spectral_moving": float(min(comp_moving)) if comp_moving else None,
@@ -264,35 +331,32 @@ def run_synthesis(params: Params = DEFAULT, spec: SynthesisSpec | None = None) -
                 "filter is a cascade (not fed back in the fault-free mode) and the efficiency "
                 "observer runs on its own residual",
     }
-    etas = {
-        "x": 2.0 * report["observers"]["state"]["decay_rate_moving"],
-        "d": 2.0 * report["observers"]["disturbance"]["decay_rate_moving"],
-        "p": 2.0 * report["observers"]["position_fault"]["decay_rate"],
-        "w": 2.0 * report["observers"]["wheel_fault"]["decay_rate_moving"],
-    }
-    report["small_gain"] = small_gain_sum(etas)
-    # The same sum with the coupling gains of the designed observers, measured in the observers'
-    # own Lyapunov norms: K_ij = max over moving samples of ||P_i^1/2 M_ij P_j^-1/2||, M_ij the
-    # block of the coupled error dynamics through which e_j drives e_i (scaled coordinates).
-    Dz = np.concatenate([Dx, Dd, Dw])
+
+
+def _small_gain_design(f: _DesignFrame, etas: dict, Ps: dict, gains, P_p, L_p) -> dict:
+    """The small-gain sum with the coupling gains of the designed observers, measured in the
+    observers' own Lyapunov norms: K_ij = max over moving samples of
+    ||P_i^1/2 M_ij P_j^-1/2||, M_ij the block of the coupled error dynamics through which e_j
+    drives e_i (scaled coordinates). ``Ps``: P of "x", "d", "w"; ``gains``: L_x, L_d, L_w."""
+    veh, spec = f.veh, f.spec
+    nd = f.E.shape[1]
+    Dz = np.concatenate([f.Dx, f.Dd, f.Dw])
     blocks = {"x": slice(0, 6), "d": slice(6, 6 + nd), "w": slice(6 + nd, 8 + nd)}
-    Ps = {"x": P_x, "d": P_d, "w": P_w}
     half = {k: _sqrtm(v) for k, v in Ps.items()}
     ihalf = {k: np.linalg.inv(v) for k, v in half.items()}
     K = {"xd": 0.0, "dx": 0.0, "xf": 0.0, "wx": 0.0, "df": 0.0}
     pairs = {"xd": ("x", "d"), "dx": ("d", "x"), "xf": ("x", "w"), "wx": ("w", "x"),
              "df": ("d", "w")}
-    for vx, w in samples:
+    for vx, w in f.samples:
         if rate_factor(veh, spec, vx, w, 0.0) < 1.0:
             continue
         for vy in _vy_samples(veh, spec, vx, w):
-            M = composite_closed_loop(veh, interp(L_x, vx, w), interp(L_d, vx, w),
-                                      interp(L_w, vx, w), E, vx, vy, w, ss)
+            M = f.composite(*gains, vx, vy, w)
             Ms = M / Dz[:, None] * Dz[None, :]
             for key, (i, j) in pairs.items():
                 blk = half[i] @ Ms[blocks[i], blocks[j]] @ ihalf[j]
                 K[key] = max(K[key], float(np.linalg.norm(blk, 2)))
-    Cps = (iSy[:3, None] * C[:3]) * Dx[None, :]
+    Cps = (f.iSy[:3, None] * f.C[:3]) * f.Dx[None, :]
     K["px"] = float(np.linalg.norm(_sqrtm(P_p) @ (-L_p @ Cps) @ ihalf["x"], 2))
     design = small_gain_sum(etas, {"xd": max(K["xd"], K["dx"]),
                                    "xf": max(K["xf"], K["wx"], K["px"]), "df": K["df"]})
@@ -301,19 +365,7 @@ def run_synthesis(params: Params = DEFAULT, spec: SynthesisSpec | None = None) -
                       "disturbance and wheel-fault observers are integrators with no decay of "
                       "their own, so the small-gain argument cannot certify them: stability "
                       "rests on the time-scale separation (composite eigenvalues)")
-    report["small_gain_design"] = design
-    report["samples"] = {"n_points": len(samples), "n_check_points": len(checks),
-                         "vy_samples": "{-b, 0, b}"}
-    report["synthesis_time_s"] = round(time.perf_counter() - t_start, 3)
-
-    Lx_t = L_x
-    Ld_full = np.zeros((len(vxa), len(wa), 6, 5))
-    for j, r in enumerate(spec.disturbance_rows):
-        Ld_full[:, :, r, :] = L_d[:, :, j, :]
-    tables = {"L_x": Lx_t, "L_d": Ld_full, "L_w": L_w}
-    constants = {"L_p": L_p, "K_eta": K_eta}
-    lyap = {"P_x": P_x, "P_d": P_d, "P_w": P_w, "P_p": P_p, "P_eta": P_e}
-    return SynthesisResult(vxa, wa, tables, constants, lyap, report)
+    return design
 
 
 def _solve_constant(observer: str, spec: SynthesisSpec, alpha: float, G_list,
