@@ -387,106 +387,72 @@ def run_controller_node(controller, *, params=None, interface: str = "socketcan"
                          "SYNC is the clock)")
     if mode not in ("lockstep", "realtime"):
         raise ValueError(f"mode must be 'lockstep' or 'realtime', got {mode!r}")
-    T = params.timing.controller_period
-    codec = load_codec()
-    node = ControllerNode(codec, controller, params, safety or SafetyConfig())
-    sync_spec = codec.by_name["SYNC"]
-    sync_id = sync_spec.frame_id
-    sync_chk = E2EChecker(sync_spec.data_id, codec.data_ids, min_gap=0.5 * T)
-    period_us = int(round(T * 1e6))
-    rt = mode == "realtime"
-    stats = {"frames_received": 0, "frames_sent": 0, "tx_errors": 0, "syncs": 0,
-             "sync_errors": {}, "sync_not_in_order": 0}
-    durations, lateness, latency = [], [], []
-    sync_times: list[tuple] = []   # real time, SYNC clock: (k T, start, end) per scan
-    misses = 0
-    stopped = "idle"
-    t_wall = time.perf_counter()
-    sync_bus = data_bus = logger = None
-    errors = BusErrorLog()
-    tx_fail_row = 0
+    run = _NodeRun(controller, params, interface, channel, mode, clock, duration,
+                   idle_timeout, safety)
+    run.run(log, ready)
+    return run.report()
 
-    def error_frame(m):
-        errors.frame(m)
-        if errors.fatal:
-            raise CanBusOffError(errors.fatal)
 
-    try:
-        sync_bus = open_bus(interface, channel,
-                            can_filters=[{"can_id": sync_id, "can_mask": 0x7FF,
-                                          "extended": False}])
-        data_bus = open_bus(interface, channel)
-        for b in (sync_bus, data_bus):
-            _big_receive_buffer(b)
-        read = _reader(data_bus)
-        if log:
-            logger = open_log(log)
+class _NodeRun:
+    """One run of ``run_controller_node``: its sockets, its loop over SYNCs (or the local
+    timer), one scan per SYNC and the statistics it returns."""
 
-        def take(t, sync_data=None):
-            """Feed the frames that came before this SYNC (the data socket sees the SYNC
-            too, so frames sent after it stay for the next scan)."""
-            deadline = None
-            while True:
-                m = read()
-                if m is None:
-                    if sync_data is None:
-                        return
-                    # the SYNC woke us on its own socket: it is on its way to this one
-                    now = time.perf_counter()
-                    deadline = deadline or now + SETTLE
-                    if now >= deadline:
-                        stats["sync_not_in_order"] += 1
-                        return
-                    m = data_bus.recv(deadline - now)
-                    if m is None:
-                        continue
-                if m.is_error_frame:
-                    error_frame(m)
-                    continue
-                if m.arbitration_id == sync_id and not m.is_extended_id:
-                    if sync_data is not None and bytes(m.data) == sync_data:
-                        return
-                    continue       # an older SYNC (one not answered): skip it
-                stats["frames_received"] += 1
-                if logger is not None:
-                    logger.on_message_received(m)
-                node.rx.feed(m, t)
+    def __init__(self, controller, params, interface, channel, mode, clock, duration,
+                 idle_timeout, safety):
+        self.controller = controller
+        self.interface, self.channel, self.mode, self.clock = interface, channel, mode, clock
+        self.duration, self.idle_timeout = duration, idle_timeout
+        self.T = T = params.timing.controller_period
+        self.codec = codec = load_codec()
+        self.node = ControllerNode(codec, controller, params, safety or SafetyConfig())
+        sync_spec = codec.by_name["SYNC"]
+        self.sync_id = sync_spec.frame_id
+        self.sync_chk = E2EChecker(sync_spec.data_id, codec.data_ids, min_gap=0.5 * T)
+        self.period_us = int(round(T * 1e6))
+        self.rt = mode == "realtime"
+        self.stats = {"frames_received": 0, "frames_sent": 0, "tx_errors": 0, "syncs": 0,
+                      "sync_errors": {}, "sync_not_in_order": 0}
+        self.durations, self.lateness, self.latency = [], [], []
+        self.sync_times: list[tuple] = []   # real time, SYNC clock: (k T, start, end) per scan
+        self.misses = 0
+        self.stopped = "idle"
+        self.t_wall = time.perf_counter()
+        self.sync_bus = self.data_bus = self.logger = None
+        self.errors = BusErrorLog()
+        self.tx_fail_row = 0
 
-        def run_scan(t, scheduled, sync_rx=None, sync_data=None):
-            nonlocal misses, tx_fail_row
-            start = time.perf_counter()
-            if scheduled is not None and clock == "local":
-                lateness.append(start - scheduled)
-            take(t, sync_data)
-            node.scan(t)
-            for _, m in node.out.take():
-                try:
-                    data_bus.send(m, timeout=SEND_TIMEOUT)
-                    tx_fail_row = 0
-                except can.CanError as exc:
-                    stats["tx_errors"] += 1
-                    kind = errors.send_failed(exc)
-                    tx_fail_row += 1
-                    if kind == "bus_off" or tx_fail_row >= 3 * LOST_AFTER:
-                        raise CanBusOffError(f"the controller's frames cannot be sent "
-                                             f"({tx_fail_row} in a row): "
-                                             f"{errors.lines[kind]}") from None
-                    continue
-                stats["frames_sent"] += 1
-                if logger is not None:
-                    logger.on_message_received(m)
-                if sync_rx is not None and m.arbitration_id == 0x110:
-                    latency.append(time.time() - sync_rx)
-            end = time.perf_counter()
-            durations.append(end - start)
-            if scheduled is not None:
-                if clock == "local":
-                    misses += end - scheduled > T
-                else:
-                    sync_times.append((scheduled, start, end))
+    def _error_frame(self, m) -> None:
+        self.errors.frame(m)
+        if self.errors.fatal:
+            raise CanBusOffError(self.errors.fatal)
 
-        if ready is not None:
-            ready()
+    def run(self, log: str | None, ready) -> None:
+        """Open the two sockets (and the log), call ``ready()``, loop until the end; the
+        sockets and the log are closed however it ends."""
+        try:
+            self.sync_bus = open_bus(self.interface, self.channel,
+                                     can_filters=[{"can_id": self.sync_id, "can_mask": 0x7FF,
+                                                   "extended": False}])
+            self.data_bus = open_bus(self.interface, self.channel)
+            for b in (self.sync_bus, self.data_bus):
+                _big_receive_buffer(b)
+            self.read = _reader(self.data_bus)
+            if log:
+                self.logger = open_log(log)
+            if ready is not None:
+                ready()
+            self._loop()
+        finally:
+            if self.logger is not None:
+                self.logger.stop()
+            for b in (self.sync_bus, self.data_bus):
+                if b is not None:
+                    b.shutdown()
+
+    def _loop(self) -> None:
+        """Wait for the next SYNC (or the local timer's next period) and scan, until the
+        scan at ``duration`` (``stopped = "duration"``) or ``idle_timeout`` without one."""
+        T, clock, duration, stats = self.T, self.clock, self.duration, self.stats
         last = time.perf_counter()
         next_local = None
         k_local = 0
@@ -495,103 +461,185 @@ def run_controller_node(controller, *, params=None, interface: str = "socketcan"
             if clock == "local" and next_local is not None:
                 if now >= next_local:
                     n_before = stats["frames_received"]
-                    run_scan(k_local * T, next_local)
+                    self._scan(k_local * T, next_local)
                     if stats["frames_received"] > n_before:
                         last = time.perf_counter()
                     if duration is not None and k_local * T >= duration - 1e-9:
-                        stopped = "duration"
-                        break
+                        self.stopped = "duration"
+                        return
                     k_local += 1
                     next_local += T
                     continue
-                if now - last >= idle_timeout:
-                    break
+                if now - last >= self.idle_timeout:
+                    return
                 wait = max(0.0, min(next_local - now, 0.5 * T))
             else:
-                limit = idle_timeout if stats["syncs"] else max(idle_timeout, FIRST_SYNC_WAIT)
+                limit = (self.idle_timeout if stats["syncs"]
+                         else max(self.idle_timeout, FIRST_SYNC_WAIT))
                 wait = max(0.0, limit - (now - last))
                 if wait <= 0.0:
-                    break
-            msg = sync_bus.recv(wait)
+                    return
+            msg = self.sync_bus.recv(wait)
             if msg is None:
                 continue
             now = time.perf_counter()
-            if msg.is_error_frame:
-                error_frame(msg)
+            t = self._accept_sync(msg)
+            if t is None:
                 continue
-            if logger is not None:
-                logger.on_message_received(msg)
-            stats["frames_received"] += 1
-            try:
-                _, v = codec.decode(msg.arbitration_id, msg.data, msg.dlc,
-                                    is_extended=msg.is_extended_id,
-                                    is_remote=msg.is_remote_frame, is_error=msg.is_error_frame)
-            except MalformedFrame as exc:
-                stats["sync_errors"][exc.kind] = stats["sync_errors"].get(exc.kind, 0) + 1
-                continue
-            k = int(v["SYNC_SCAN"])
-            t = k * T
-            status = sync_chk.check(msg.data, t)
-            if not is_good(status):
-                if status is not Status.REPEATED:
-                    stats["sync_errors"][status.value] = \
-                        stats["sync_errors"].get(status.value, 0) + 1
-                continue
-            if int(v["SYNC_PERIOD"]) != period_us:
-                raise HilCanError(f"SYNC period {int(v['SYNC_PERIOD'])} us, but this "
-                                  f"controller runs every {period_us} us (params.timing)")
-            stats["syncs"] += 1
             last = now
             if clock == "local":
                 if next_local is None:   # the local timer starts at the first SYNC
                     next_local = now + 0.5 * T
                 continue
-            scheduled = (k * T) if rt else None
+            scheduled = t if self.rt else None
             stamp = msg.timestamp if msg.timestamp > 1e9 else time.time()
-            run_scan(t, scheduled, stamp if rt else None, bytes(msg.data))
+            self._scan(t, scheduled, stamp if self.rt else None, bytes(msg.data))
             if duration is not None and t >= duration - 1e-9:
-                stopped = "duration"
-                break
-    finally:
-        if logger is not None:
-            logger.stop()
-        for b in (sync_bus, data_bus):
-            if b is not None:
-                b.shutdown()
-    out = {"node": "controller", "controller": controller.name, "interface": interface,
-           "channel": str(channel), "mode": mode, "controller_clock": clock,
-           "stopped": stopped, "idle_timeout_s": idle_timeout}
-    out.update(stats)
-    rx = node.rx.stats()
-    e2e = {k: rx["status"][k] for k in ("wrong_crc", "masquerade", "repeated",
-                                       "wrong_sequence", "early")}
-    e2e["lost"] = rx["lost_frames"]
-    e2e["timeout"] = node.timeouts
-    out["e2e_errors"] = e2e
-    out["malformed"] = rx["malformed"]
-    out["internal_errors"] = rx["internal"]
-    out.update(node.stats())
-    out["scan_duration"] = _percentiles(durations)
-    st_times = getattr(controller, "scan_times", None)
-    if st_times:
-        out["st_scan"] = _percentiles(st_times)  # the interpreter alone (ftc-st, ...)
-    if sync_times:
-        # the SYNC clock's schedule: k T plus the earliest phase seen, so a scan's lateness
-        # is how much later than its best-placed SYNC it started (>= 0)
-        origin = min(start - kt for kt, start, _ in sync_times)
-        lateness = [start - kt - origin for kt, start, _ in sync_times]
-        misses = sum(1 for kt, _, end in sync_times if end - (kt + origin) > T)
-    if rt:
-        out["scan_jitter"] = _percentiles(lateness)
-        out["deadline_misses"] = misses
-        if latency:
-            out["sync_to_command"] = _percentiles(latency)
-    if errors.counts:
-        out["bus_errors"] = errors.summary()
-    out["torque_last"] = list(node.tau)
-    out["events"] = [[round(a, 6), b] for a, b in node.events]
-    out["wall_time_s"] = time.perf_counter() - t_wall
-    return out
+                self.stopped = "duration"
+                return
+
+    def _accept_sync(self, msg) -> float | None:
+        """The scan time k T of a SYNC that is valid (E2E, period), counted in ``syncs``;
+        None for an error frame, or a malformed or E2E-failed SYNC (counted in
+        ``sync_errors``; a repeated one is not)."""
+        stats = self.stats
+        if msg.is_error_frame:
+            self._error_frame(msg)
+            return None
+        if self.logger is not None:
+            self.logger.on_message_received(msg)
+        stats["frames_received"] += 1
+        try:
+            _, v = self.codec.decode(msg.arbitration_id, msg.data, msg.dlc,
+                                     is_extended=msg.is_extended_id,
+                                     is_remote=msg.is_remote_frame,
+                                     is_error=msg.is_error_frame)
+        except MalformedFrame as exc:
+            stats["sync_errors"][exc.kind] = stats["sync_errors"].get(exc.kind, 0) + 1
+            return None
+        k = int(v["SYNC_SCAN"])
+        t = k * self.T
+        status = self.sync_chk.check(msg.data, t)
+        if not is_good(status):
+            if status is not Status.REPEATED:
+                stats["sync_errors"][status.value] = \
+                    stats["sync_errors"].get(status.value, 0) + 1
+            return None
+        if int(v["SYNC_PERIOD"]) != self.period_us:
+            raise HilCanError(f"SYNC period {int(v['SYNC_PERIOD'])} us, but this "
+                              f"controller runs every {self.period_us} us (params.timing)")
+        stats["syncs"] += 1
+        return t
+
+    def _take(self, t, sync_data=None) -> None:
+        """Feed the frames that came before this SYNC (the data socket sees the SYNC
+        too, so frames sent after it stay for the next scan)."""
+        read, stats, logger, feed = self.read, self.stats, self.logger, self.node.rx.feed
+        sync_id = self.sync_id
+        deadline = None
+        while True:
+            m = read()
+            if m is None:
+                if sync_data is None:
+                    return
+                # the SYNC woke us on its own socket: it is on its way to this one
+                now = time.perf_counter()
+                deadline = deadline or now + SETTLE
+                if now >= deadline:
+                    stats["sync_not_in_order"] += 1
+                    return
+                m = self.data_bus.recv(deadline - now)
+                if m is None:
+                    continue
+            if m.is_error_frame:
+                self._error_frame(m)
+                continue
+            if m.arbitration_id == sync_id and not m.is_extended_id:
+                if sync_data is not None and bytes(m.data) == sync_data:
+                    return
+                continue       # an older SYNC (one not answered): skip it
+            stats["frames_received"] += 1
+            if logger is not None:
+                logger.on_message_received(m)
+            feed(m, t)
+
+    def _scan(self, t, scheduled, sync_rx=None, sync_data=None) -> None:
+        """One scan at ``t``: the frames before the SYNC in, the answer out; its duration,
+        and against ``scheduled`` (real time) its lateness or its place on the SYNC clock."""
+        start = time.perf_counter()
+        if scheduled is not None and self.clock == "local":
+            self.lateness.append(start - scheduled)
+        self._take(t, sync_data)
+        self.node.scan(t)
+        for _, m in self.node.out.take():
+            self._send(m, sync_rx)
+        end = time.perf_counter()
+        self.durations.append(end - start)
+        if scheduled is not None:
+            if self.clock == "local":
+                self.misses += end - scheduled > self.T
+            else:
+                self.sync_times.append((scheduled, start, end))
+
+    def _send(self, m, sync_rx) -> None:
+        stats = self.stats
+        try:
+            self.data_bus.send(m, timeout=SEND_TIMEOUT)
+            self.tx_fail_row = 0
+        except can.CanError as exc:
+            stats["tx_errors"] += 1
+            kind = self.errors.send_failed(exc)
+            self.tx_fail_row += 1
+            if kind == "bus_off" or self.tx_fail_row >= 3 * LOST_AFTER:
+                raise CanBusOffError(f"the controller's frames cannot be sent "
+                                     f"({self.tx_fail_row} in a row): "
+                                     f"{self.errors.lines[kind]}") from None
+            return
+        stats["frames_sent"] += 1
+        if self.logger is not None:
+            self.logger.on_message_received(m)
+        if sync_rx is not None and m.arbitration_id == 0x110:
+            self.latency.append(time.time() - sync_rx)
+
+    def report(self) -> dict:
+        """The node's statistics (the JSON of ``tmv-ftc hil --nodes controller``)."""
+        node, T = self.node, self.T
+        out = {"node": "controller", "controller": self.controller.name,
+               "interface": self.interface, "channel": str(self.channel), "mode": self.mode,
+               "controller_clock": self.clock, "stopped": self.stopped,
+               "idle_timeout_s": self.idle_timeout}
+        out.update(self.stats)
+        rx = node.rx.stats()
+        e2e = {k: rx["status"][k] for k in ("wrong_crc", "masquerade", "repeated",
+                                           "wrong_sequence", "early")}
+        e2e["lost"] = rx["lost_frames"]
+        e2e["timeout"] = node.timeouts
+        out["e2e_errors"] = e2e
+        out["malformed"] = rx["malformed"]
+        out["internal_errors"] = rx["internal"]
+        out.update(node.stats())
+        out["scan_duration"] = _percentiles(self.durations)
+        st_times = getattr(self.controller, "scan_times", None)
+        if st_times:
+            out["st_scan"] = _percentiles(st_times)  # the interpreter alone (ftc-st, ...)
+        lateness, misses, sync_times = self.lateness, self.misses, self.sync_times
+        if sync_times:
+            # the SYNC clock's schedule: k T plus the earliest phase seen, so a scan's
+            # lateness is how much later than its best-placed SYNC it started (>= 0)
+            origin = min(start - kt for kt, start, _ in sync_times)
+            lateness = [start - kt - origin for kt, start, _ in sync_times]
+            misses = sum(1 for kt, _, end in sync_times if end - (kt + origin) > T)
+        if self.rt:
+            out["scan_jitter"] = _percentiles(lateness)
+            out["deadline_misses"] = misses
+            if self.latency:
+                out["sync_to_command"] = _percentiles(self.latency)
+        if self.errors.counts:
+            out["bus_errors"] = self.errors.summary()
+        out["torque_last"] = list(node.tau)
+        out["events"] = [[round(a, 6), b] for a, b in node.events]
+        out["wall_time_s"] = time.perf_counter() - self.t_wall
+        return out
 
 
 def _fast_drain(port):
