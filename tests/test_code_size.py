@@ -44,7 +44,6 @@ PENDING = {
     "hil/campaign/cases.py::plot_campaign": 100,
     "hil/can/nodes.py::ControllerNode.scan": 84,
     "hil/sim/scenarios.py::load_scenario": 82,
-    "hil/sim/truth.py::_truth_terms": 110,
 }
 
 

@@ -140,6 +140,8 @@ class TruthParams:
 TRUTH = TruthParams()
 
 
+# long function: one model function for both shapes (hil.sim.shapes); its constants and the
+# per-track and body terms read as docs/model.md §10 does, split only at the track
 def _truth_terms(veh: Vehicle, tp: TruthParams, ops=SCALAR):
     """The truth model's right-hand side (docs/model.md, "The truth plant"), one function for
     both shapes: ``f(*state10, c_L, c_R, eta_L, eta_R)`` with the held torque commands (within
