@@ -151,7 +151,7 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             # LIMIT(u / eta) = LIMIT(LIMIT(u, +-lim) / eta) for eta in (0, 1]: the quotient
             # then stays within lim / eta_min
             u_c = limit(-lim, u, lim)
-            tau = divide(u_c, maximum(eta[i], 1e-3), -5.0 * lim, 5.0 * lim)
+            tau = divide(u_c, maximum(eta[i], sg.eta_comp_min), -5.0 * lim, 5.0 * lim)
             taus.append(limit(-lim, tau, lim))
         integrate = None
         if sg.torque_filter > 0.0 or sg.torque_step > 0.0:

@@ -100,6 +100,11 @@ class SlidingModeGains:
     torque_filter: float = 0.0
     #: Largest change of a torque command per period [N m] (0: no rate limit).
     torque_step: float = 0.0
+    #: The efficiency compensation divides by max(eta_hat, eta_comp_min) (decision,
+    #: docs/ftc.md §5): the loop gain is eta / eta_hat, and an eta_hat that collapses to
+    #: eta_min = 0.2 (the truth plant's turning resistance read as a motor loss) multiplied
+    #: it by 5, beyond the filtered loop's gain margin (3.5).
+    eta_comp_min: float = 0.5
 
 
 class SlidingModeLaw:
@@ -141,8 +146,9 @@ class SlidingModeLaw:
         Bi = self.Binv
         u = (Bi[0][0] * w[0] + Bi[0][1] * w[1], Bi[1][0] * w[0] + Bi[1][1] * w[1])
         lim = self.veh.tau_max
-        tau = [clip(u[0] / max(eta_hat[0], 1e-3), -lim, lim),
-               clip(u[1] / max(eta_hat[1], 1e-3), -lim, lim)]
+        em = g.eta_comp_min
+        tau = [clip(u[0] / max(eta_hat[0], em), -lim, lim),
+               clip(u[1] / max(eta_hat[1], em), -lim, lim)]
         limited = False
         if g.torque_filter > 0.0 or g.torque_step > 0.0:
             a = self.T / (g.torque_filter + self.T)
