@@ -22,9 +22,10 @@ __all__ = ["efficiency_block"]
 C_RANGE = 50.0
 
 
-def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a,
+def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a, hold=None,
                      period: int = 1, phase: int = 0):
-    """Returns (eta+, transfer, block) with transfer = (v_x row, omega row).
+    """Returns (eta+, transfer, block) with transfer = (v_x row, omega row). ``hold``: per
+    side, a BOOL that holds the estimate this scan besides |u_i| < u_hold (``FTC._eta_hold``).
 
     ``period``, ``phase``: the block's slot in a multi-rate schedule (``ir`` module
     docstring, "Rates"); it then steps with h = period * T (``EfficiencyObserver(period=h)``),
@@ -59,7 +60,9 @@ def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a,
         new_eta = []
         for i, c in enumerate((c0, c1)):
             delta = p.state(f"eff_delta_{i}", -C_RANGE, C_RANGE, doc="low-passed innovation")
-            hold = abs(u[i]) < p.const(eg.u_hold)
+            hold_i = abs(u[i]) < p.const(eg.u_hold)
+            if hold is not None:
+                hold_i = hold_i | hold[i]
             dn = (delta + (c - delta) * p.const(a)).clamp(-C_RANGE, C_RANGE)
             z = dn * p.const(1.0 / sc)
             rate = dn * p.const(k_lin) + (signed_power_half(z) * p.const(eg.mu1)
@@ -68,8 +71,8 @@ def efficiency_block(p: ProgramBuilder, params, eg, k_lin: float, u, eta, d_a,
             bound = abs(dn) * p.const(1.0 / T)
             rate = maximum(-bound, minimum(bound, rate))
             e_new = limit(eg.eta_min, eta[i] + rate * p.const(T), 1.0)
-            delta.next(select(hold, delta, dn))
-            new_eta.append(select(hold, eta[i], e_new))
+            delta.next(select(hold_i, delta, dn))
+            new_eta.append(select(hold_i, eta[i], e_new))
         dL, dR = new_eta[0] - eL, new_eta[1] - eR
         transfer = (m11 * dL + m12 * dR, m21 * dL + m22 * dR)
     return new_eta, transfer, blk

@@ -18,17 +18,17 @@ theta, the peak fault-free wheel speed for Omega_L and Omega_R.
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from firmware_model.datafile import read_data
 from firmware_model.errors import UserError
 from firmware_model.params import DEFAULT, Params
 from firmware_model.programs.process_image import ENC_RANGE, POS_RANGE
 from hil.sim.faults import ActuatorFault, FaultSchedule, FaultScheduleError, paper_noise
 from hil.sim.trajectories import Circle, FigureEight, Trajectory, from_dict
+from hil.sim.truth import Ground
 
 __all__ = ["Scenario", "SCENARIOS", "get_scenario", "load_scenario", "resolve_scenario",
            "ScenarioError", "check_reference", "SPEED_MAX", "TURN_RATE_MAX", "MAX_DURATION_S"]
@@ -64,6 +64,9 @@ class Scenario:
     description: str = ""
     #: What the paper reports for this experiment (text, for tables).
     paper_result: str = ""
+    #: Ground variation for the truth plant (``hil.sim.truth.Ground``; a file's ``ground``
+    #: table); the paper plant has none and ignores it.
+    ground: Ground = field(default_factory=Ground)
 
     def channel_scales(self, params: Params = DEFAULT) -> tuple[float, float, float, float, float]:
         """The scale each channel's "level" noise refers to (MODEL.md §6)."""
@@ -205,25 +208,17 @@ def load_scenario(path: str | Path) -> Scenario:
         speed = 1.0
         [faults]                      # same tables as a fault schedule file ...
         file = "faults.toml"          # ... or a schedule file, relative to this file
+        [ground]                      # truth plant only (hil.sim.truth.Ground)
+        slope_x = 0.05                # grade [rad] along +X
+        patches = [{x0 = 5, x1 = 15, y0 = -5, y1 = 5, mu_scale = 0.5}]
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario ({exc.strerror or exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}: "
-                            f"{exc.reason})") from None
-    except RecursionError:
-        raise ScenarioError(f"{path}: nested too deeply") from None
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ScenarioError(f"{path}: not valid {path.suffix[1:] or 'toml'}: {exc}") from exc
+    data = read_data(path, ScenarioError, "scenario")
     where = path.name
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: expected a table, got {type(data).__name__}")
     allowed = {"name", "duration", "initial_pose", "window", "trajectory", "faults",
-               "description"}
+               "description", "ground"}
     for key in data:
         if key not in allowed:
             raise ScenarioError(f"{where}.{key}: unknown field (fields: {sorted(allowed)!r})")
@@ -271,10 +266,15 @@ def load_scenario(path: str | Path) -> Scenario:
     if not duration <= MAX_DURATION_S:
         raise ScenarioError(f"{where}.duration: expected at most {MAX_DURATION_S:g} s, "
                             f"got {duration!r}")
+    try:
+        ground = Ground.from_dict(data["ground"], f"{where}.ground") if "ground" in data \
+            else Ground()
+    except UserError as exc:
+        raise ScenarioError(str(exc)) from None
     scenario = Scenario(name=str(data.get("name", path.stem)), trajectory=traj,
                         initial_pose=tuple(float(v) for v in pose), faults=faults,
                         duration=float(duration), window=(float(window[0]), float(window[1])),
-                        description=str(data.get("description", "")))
+                        description=str(data.get("description", "")), ground=ground)
     check_reference(scenario)
     return scenario
 
