@@ -20,8 +20,8 @@ from hil.sim.runner import run
 from hil.sim.scenarios import get_scenario
 
 BLOCKS = ["InputLatch", "FaultIsolation", "GainSchedule", "ObserverHierarchy",
-          "EfficiencyObserver", "RefDifferentiator", "KinematicLaw", "ControlledStop",
-          "SlidingModeLaw", "Arming"]
+          "EfficiencyObserver", "RefDifferentiator", "RefHeading", "KinematicLaw",
+          "CommandDifferentiator", "ControlledStop", "SlidingModeLaw", "Arming"]
 
 
 @pytest.fixture(scope="module")

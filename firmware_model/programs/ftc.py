@@ -168,12 +168,14 @@ def build(params, gains, target=S7_1200, gainset=None, rates=None):
         d_new = [(d_obs[0] - transfer[0]).clamp(-Rd[0], Rd[0]), d_obs[1],
                  (d_obs[2] - transfer[1]).clamp(-Rd[2], Rd[2])]
         th_r, v_r, w_r = reference_block(p, params, io.ref_x, io.ref_y,
-                                         gains.omega_r_filter, **rate("RefDifferentiator"))
+                                         gains.omega_r_filter, **rate("RefDifferentiator"),
+                                         heading_rate=rate("RefHeading"))
         # likewise the pose seen by the laws is the reference point until the first pose
         x_law = [select(active, x_new[0], io.ref_x), select(active, x_new[1], io.ref_y),
                  *x_new[2:]]
         v_k, w_k, dv_k, dw_k = kinematic_block(p, params, gains, x_law, io.ref_x, io.ref_y,
-                                               th_r, v_r, w_r, **rate("KinematicLaw"))
+                                               th_r, v_r, w_r, **rate("KinematicLaw"),
+                                               command_rate=rate("CommandDifferentiator"))
         with p.block("ControlledStop", doc="once the pose is unobservable, the desired speed "
                      "and yaw rate decay to zero (stop_time)",
                      source="firmware_model/reference/ftc.py (FTC._stop)",

@@ -3,10 +3,10 @@ kinematic outer law, adaptive sliding-mode inner law.
 
 Mirrors ``firmware_model.reference.tracking.TrackingLaw`` (MODEL.md §4-§5), with the inner law
 of ``reference.sliding_mode.SlidingModeLaw`` (paper eqs. 58-64 with the decisions written
-there) and the kinematic law of ``reference.kinematic`` (Kanayama). Three FUNCTION_BLOCKs:
-``RefDifferentiator`` (reference point -> theta_r, v_r, omega_r), ``KinematicLaw`` (pose error
--> v_d, omega_d, and their derivative from a differentiator) and ``SlidingModeLaw``
-(torques).
+there) and the kinematic law of ``reference.kinematic`` (Kanayama). Five FUNCTION_BLOCKs,
+one per stage of the multi-rate schedule: ``RefDifferentiator`` (reference point -> theta_r,
+v_r), ``RefHeading`` (-> omega_r), ``KinematicLaw`` (pose error -> v_d, omega_d),
+``CommandDifferentiator`` (their derivative) and ``SlidingModeLaw`` (torques).
 """
 
 from __future__ import annotations
@@ -38,19 +38,23 @@ def _first_run(p: ProgramBuilder, name: str) -> Sig:
 
 
 def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, omega_r_filter: float,
-                    period: int = 1, phase: int = 0):
+                    period: int = 1, phase: int = 0, heading_rate: dict | None = None):
     """Differentiate the reference point: (theta_r, v_r, omega_r) (``TrackingLaw.reference``),
-    omega_r low-passed with time constant ``omega_r_filter`` [s].
+    omega_r low-passed with time constant ``omega_r_filter`` [s]. Two blocks:
+    ``RefDifferentiator`` (the point's channels: v_r, theta_r) and ``RefHeading`` (the
+    unwrapped heading's channel and its low-pass: omega_r), so that a multi-rate schedule can
+    give them slots of their own (``heading_rate``: its period and phase, default the
+    point's).
 
-    The differentiators start at the sample on the block's first run. ``period``, ``phase``:
-    its slot in a multi-rate schedule (``ir`` module docstring, "Rates"); it then steps with
-    h = period * T, as ``TrackingLaw(ref_period=period)`` does.
+    Each block's differentiators start at the sample on the block's first run. ``period``,
+    ``phase``: the slot in a multi-rate schedule (``ir`` module docstring, "Rates"); a block
+    then steps with h = period * T, as ``TrackingLaw(ref_period=period)`` does.
     Equations: MODEL.md §4 (differentiator), docs/ftc.md §5.
     """
     T = params.timing.controller_period * period
     dg = DifferentiatorGains(T)
-    with p.block("RefDifferentiator", doc="fixed-time differentiator on the reference point "
-                 "and on its unwrapped heading", source=SRC,
+    with p.block("RefDifferentiator", doc="fixed-time differentiator on the reference point",
+                 source=SRC,
                  equations="MODEL.md §4 (differentiator), §7 (implicit discretisation)",
                  period=period, phase=phase):
         first = _first_run(p, "ref_started")
@@ -61,10 +65,20 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, omega_r_filte
         v_r = hypot(dx, dy).named("v_r")
         th_prev = p.state("theta_prev", -PI, PI, doc="last reference heading")
         th = select(v_r > p.const(1e-3), atan2(dy, dx), th_prev).named("theta_r")
+        th_prev.next(th)
+    hr = heading_rate or {"period": period, "phase": phase}
+    T = params.timing.controller_period * hr["period"]
+    dg = DifferentiatorGains(T)
+    with p.block("RefHeading", doc="fixed-time differentiator on the unwrapped reference "
+                 "heading, low-passed: omega_r", source=SRC,
+                 equations="MODEL.md §4 (differentiator), docs/ftc.md §5 (omega_r filter)",
+                 **hr):
+        first = _first_run(p, "heading_started")
+        th_last = p.state("theta_last", -PI, PI, doc="the heading of the last run")
         unwrapped = p.state("theta_unwrapped", -1000.0, 1000.0,
                             doc="reference heading, unwrapped")
-        unw = (unwrapped + wrap(th - th_prev)).clamp(-1000.0, 1000.0)
-        th_prev.next(th)
+        unw = (unwrapped + wrap(th - th_last)).clamp(-1000.0, 1000.0)
+        th_last.next(th)
         unwrapped.next(unw)
         _, w_raw = differentiator_channel(p, "ref_heading", unw, first, dg, -1000.0, 1000.0,
                                           5.0, jump=HEADING_JUMP)
@@ -76,21 +90,22 @@ def reference_block(p: ProgramBuilder, params, x_r: Sig, y_r: Sig, omega_r_filte
 
 
 def kinematic_block(p: ProgramBuilder, params, gains, x_hat, x_r: Sig, y_r: Sig,
-                    th_r: Sig, v_r: Sig, w_r: Sig, period: int = 1, phase: int = 0):
-    """Course-angle Kanayama law and the command differentiator
-    (``TrackingLaw.kinematic``); the differentiator starts at the sample on the block's
-    first run. ``period``, ``phase``: as ``reference_block`` (h = period * T).
+                    th_r: Sig, v_r: Sig, w_r: Sig, period: int = 1, phase: int = 0,
+                    command_rate: dict | None = None):
+    """Course-angle Kanayama law (``KinematicLaw``, ``TrackingLaw.kinematic``) and the
+    differentiator on its command (``CommandDifferentiator``, ``TrackingLaw.command_rate``),
+    two blocks; the differentiator starts at the sample on its block's first run.
+    ``period``, ``phase``: as ``reference_block`` (h = period * T); ``command_rate``: the
+    differentiator's, default the law's.
 
     Returns (v_d, omega_d, dv_d, domega_d).
     Equations: MODEL.md §5 (kinematic law), docs/ftc.md §5.
     """
-    T = params.timing.controller_period * period
     with p.block("KinematicLaw", doc="pose error in the body frame (course angle theta + "
-                 "beta) to desired body velocities; differentiator on the command",
+                 "beta) to desired body velocities",
                  source=SRC + ", firmware_model/reference/kinematic.py",
                  equations="MODEL.md §5 (nonholonomy decision: Kanayama outer law)",
                  period=period, phase=phase):
-        first = _first_run(p, "kin_started")
         X, Y, th, vx, vy = x_hat[0], x_hat[1], x_hat[2], x_hat[3], x_hat[4]
         # beta = atan(v_y / v_x) for v_x > 0.1 (atan2 with a positive x is the same)
         moving = vx > p.const(0.1)
@@ -110,6 +125,12 @@ def kinematic_block(p: ProgramBuilder, params, gains, x_hat, x_r: Sig, y_r: Sig,
                     g.omega_max)
         v_d.named("v_d")
         w_d.named("omega_d")
+    cr = command_rate or {"period": period, "phase": phase}
+    T = params.timing.controller_period * cr["period"]
+    with p.block("CommandDifferentiator", doc="fixed-time differentiator on the desired "
+                 "body velocities (the nominal term's x_d')", source=SRC,
+                 equations="MODEL.md §4 (differentiator), §5 (x_d')", **cr):
+        first = _first_run(p, "cmd_started")
         dg = DifferentiatorGains(T)
         _, dv = differentiator_channel(p, "cmd_v", v_d, first, dg, -5.0, 5.0, 20.0)
         _, dw = differentiator_channel(p, "cmd_w", w_d, first, dg, -5.0, 5.0, 20.0)

@@ -54,12 +54,14 @@ def pose_observable(faulty) -> bool:
 
 
 #: The multi-rate schedule (docs/firmware.md, "The multi-rate program"): block -> (period in
-#: controller periods, phase). Four slots of a 40 ms frame, one slow block each; the input
-#: latch, the fault isolation, the observer, the sliding-mode law and the arming run every
-#: period. The PLC program (``programs.ftc``) declares the same rates on its blocks, so this
-#: controller and the program mirror one another block for block, slot for slot.
-RATES = {"RefDifferentiator": (4, 0), "KinematicLaw": (4, 1), "GainSchedule": (4, 2),
-         "EfficiencyObserver": (4, 3)}
+#: controller periods, phase). Five slots of a 50 ms frame: the outer loop's stages one after
+#: the other (reference point, its heading, the kinematic law, its command's derivative), the
+#: efficiency observer beside the heading, the gain schedule last; the input latch, the fault
+#: isolation, the observer, the controlled stop, the sliding-mode law and the arming run
+#: every period. The PLC program (``programs.ftc``) declares the same rates on its blocks, so
+#: this controller and the program mirror one another block for block, slot for slot.
+RATES = {"RefDifferentiator": (5, 0), "RefHeading": (5, 1), "EfficiencyObserver": (5, 1),
+         "KinematicLaw": (5, 2), "CommandDifferentiator": (5, 3), "GainSchedule": (5, 4)}
 
 
 @dataclass(frozen=True)
@@ -158,7 +160,9 @@ class FTC(Controller):
                                       self._rate("EfficiencyObserver")[0] * T)
         self.track = TrackingLaw(self.params, self.gains,
                                  ref_period=self._rate("RefDifferentiator")[0],
-                                 kin_period=self._rate("KinematicLaw")[0])
+                                 kin_period=self._rate("KinematicLaw")[0],
+                                 heading_period=self._rate("RefHeading")[0],
+                                 cmd_period=self._rate("CommandDifferentiator")[0])
         g = self.gains
         self.fdi = ResidualTest(g.fdi_floor, g.fdi_margin,
                                 ResidualTestGains(g.k_sigma, g.n_confirm,
@@ -251,7 +255,9 @@ class FTC(Controller):
         else:
             u = self.track.step(x, obs.d, self.eta, ref.x, ref.y,
                                 run_ref=self._runs("RefDifferentiator"),
-                                run_kin=self._runs("KinematicLaw"))
+                                run_kin=self._runs("KinematicLaw"),
+                                run_heading=self._runs("RefHeading"),
+                                run_cmd=self._runs("CommandDifferentiator"))
         self.u = u
         self._update_arming(x, ref, u)
         return u

@@ -79,24 +79,30 @@ class TrackingGains:
 
 
 class TrackingLaw:
-    """The three stages of the tracking law. ``ref_period`` and ``kin_period`` (controller
-    periods, default 1) are the rates of the reference differentiation and of the kinematic
-    law with its command differentiator in a multi-rate schedule (docs/firmware.md, "The
-    multi-rate program"): each stage then steps with h = its period times T, and ``step``
-    runs it only when told (``run_ref``, ``run_kin``); between its runs its outputs
-    (``ref``, ``cmd``, ``dcmd``) hold, and before its first run they are zero, as the PLC
-    program's held block outputs (``ir`` module docstring, "Rates")."""
+    """The stages of the tracking law: the reference point's differentiation
+    (``reference_point``), its heading's (``reference_heading``), the kinematic law
+    (``kinematic``), the differentiator on its command (``command_rate``) and the
+    sliding-mode law. ``ref_period``, ``heading_period``, ``kin_period`` and ``cmd_period``
+    (controller periods, default 1) are the first four's rates in a multi-rate schedule
+    (docs/firmware.md, "The multi-rate program"): each then steps with h = its period times
+    T, and ``step`` runs it only when told (``run_ref``, ``run_heading``, ``run_kin``,
+    ``run_cmd``); between its runs its outputs (``ref``, ``cmd``, ``dcmd``) hold, and before
+    its first run they are zero, as the PLC program's held block outputs (``ir`` module
+    docstring, "Rates"). With every rate 1 the stages run in that order every period."""
 
     def __init__(self, params: Params, gains: TrackingGains, ref_period: int = 1,
-                 kin_period: int = 1):
+                 kin_period: int = 1, heading_period: int | None = None,
+                 cmd_period: int | None = None):
         self.params = params
         self.g = gains
         T = params.timing.controller_period
         self.h_ref = ref_period * T
+        self.h_head = (ref_period if heading_period is None else heading_period) * T
         self.h_kin = kin_period * T
+        self.h_cmd = (kin_period if cmd_period is None else cmd_period) * T
         self.ref_diff = FixedTimeDifferentiator(self.h_ref, channels=2)
-        self.head_diff = FixedTimeDifferentiator(self.h_ref, channels=1)
-        self.cmd_diff = FixedTimeDifferentiator(self.h_kin, channels=2)
+        self.head_diff = FixedTimeDifferentiator(self.h_head, channels=1)
+        self.cmd_diff = FixedTimeDifferentiator(self.h_cmd, channels=2)
         self.law = SlidingModeLaw(params.vehicle, gains.sliding, T)
         self.reset()
 
@@ -105,10 +111,12 @@ class TrackingLaw:
         self.head_diff.reset()
         self.cmd_diff.reset()
         self.law.reset()
-        self._first = True       # the reference differentiation's first run
-        self._cmd_first = True   # the kinematic law's first run
+        self._first = True        # the reference point differentiation's first run
+        self._head_first = True   # the heading differentiation's first run
+        self._cmd_first = True    # the command differentiator's first run
         self._theta_unwrapped = 0.0
-        self._theta_prev = 0.0
+        self._theta_prev = 0.0    # the point stage's last heading (its fallback)
+        self._theta_last = 0.0    # the heading stage's last heading (its unwrapping)
         self._w_r = 0.0
         self.ref = (0.0, 0.0, 0.0, 0.0, 0.0)  # x_r, y_r, theta_r, v_r, omega_r
         self.ref_rates = (0.0, 0.0, 0.0, 0.0)  # differentiator: x_r, y_r estimates and rates
@@ -116,47 +124,66 @@ class TrackingLaw:
         self.dcmd = (0.0, 0.0)
 
     def reference(self, x_r: float, y_r: float) -> tuple[float, float, float, float, float]:
-        """Differentiate the reference point: (x_r, y_r, theta_r, v_r, omega_r)."""
+        """Differentiate the reference point: (x_r, y_r, theta_r, v_r, omega_r) (both
+        stages)."""
+        self.reference_point(x_r, y_r)
+        self.reference_heading()
+        return self.ref
+
+    def reference_point(self, x_r: float, y_r: float) -> None:
+        """The point's differentiators: theta_r and v_r into ``ref``."""
         if self._first:
             self.ref_diff.reset((x_r, y_r))
         f, df = self.ref_diff.update((x_r, y_r))
         dx, dy = float(df[0]), float(df[1])
         v_r = math.hypot(dx, dy)
         th = math.atan2(dy, dx) if v_r > 1e-3 else self._theta_prev
-        # unwrap so the heading channel of the differentiator sees a continuous signal
-        self._theta_unwrapped += wrap_angle(th - self._theta_prev)
         self._theta_prev = th
-        if self._first:
+        self._first = False
+        self.ref = (x_r, y_r, th, v_r, self.ref[4])
+        self.ref_rates = (float(f[0]), float(f[1]), dx, dy)
+
+    def reference_heading(self) -> None:
+        """omega_r into ``ref``: the differentiator on the unwrapped theta_r of ``ref``,
+        low-passed with ``omega_r_filter``."""
+        th = self.ref[2]
+        # unwrap so the heading channel of the differentiator sees a continuous signal
+        self._theta_unwrapped += wrap_angle(th - self._theta_last)
+        self._theta_last = th
+        if self._head_first:
             self.head_diff.reset((self._theta_unwrapped,))
         _, dth = self.head_diff.update((self._theta_unwrapped,))
         w_raw = float(dth[0])
-        if self._first:
+        if self._head_first:
             self._w_r = w_raw
         else:
-            h = self.h_ref
+            h = self.h_head
             self._w_r += h / (self.g.omega_r_filter + h) * (w_raw - self._w_r)
-        self._first = False
-        self.ref = (x_r, y_r, th, v_r, self._w_r)
-        self.ref_rates = (float(f[0]), float(f[1]), dx, dy)
-        return self.ref
+        self._head_first = False
+        self.ref = (*self.ref[:4], self._w_r)
 
     def step(self, x_hat, d_hat, eta_hat, x_r: float, y_r: float, run_ref: bool = True,
-             run_kin: bool = True) -> tuple[float, float]:
+             run_kin: bool = True, run_heading: bool | None = None,
+             run_cmd: bool | None = None) -> tuple[float, float]:
         """Torques from the estimated state (6), disturbance (6), efficiency (2), reference;
-        ``run_ref``/``run_kin``: whether the reference differentiation and the kinematic law
-        run on this period (class docstring)."""
+        ``run_*``: whether each stage runs on this period (class docstring; the heading
+        stage with the point's by default, the command differentiator with the law's)."""
         if run_ref:
-            self.reference(x_r, y_r)
+            self.reference_point(x_r, y_r)
+        if run_ref if run_heading is None else run_heading:
+            self.reference_heading()
         if run_kin:
             self.kinematic(x_hat, x_r, y_r)
+        if run_kin if run_cmd is None else run_cmd:
+            self.command_rate()
         f = nominal_rhs(self.params.vehicle, x_hat, (0.0, 0.0))
         v_d, w_d = self.cmd
         return self.law.step((x_hat[3], x_hat[5]), (v_d, w_d), self.dcmd,
                              (f[3], f[5]), (d_hat[3], d_hat[5]), eta_hat)
 
     def kinematic(self, x_hat, x_r: float, y_r: float) -> None:
-        """The kinematic outer law and its command differentiator: ``cmd`` = (v_d, omega_d)
-        and ``dcmd`` their derivative, from the estimated pose and the last ``ref``."""
+        """The kinematic outer law: ``cmd`` = (v_d, omega_d) from the estimated pose and the
+        last ``ref``."""
         _, _, th_r, v_r, w_r = self.ref
         # the course angle theta + beta, beta = atan(v_y / v_x): with side slip the vehicle
         # moves along its course, not its heading, and the kinematic law is a law for the
@@ -165,10 +192,13 @@ class TrackingLaw:
         vx, vy = x_hat[3], x_hat[4]
         beta = math.atan(vy / vx) if vx > 0.1 else 0.0
         ex, ey, eth = body_errors(x_hat[0], x_hat[1], x_hat[2] + beta, x_r, y_r, th_r)
-        v_d, w_d = kanayama(self.g.kinematic, ex, ey, eth, v_r, w_r)
+        self.cmd = kanayama(self.g.kinematic, ex, ey, eth, v_r, w_r)
+
+    def command_rate(self) -> None:
+        """The differentiator on the last ``cmd``: ``dcmd`` (x_d' of the nominal term)."""
+        v_d, w_d = self.cmd
         if self._cmd_first:
             self.cmd_diff.reset((v_d, w_d))
             self._cmd_first = False
         _, dcmd = self.cmd_diff.update((v_d, w_d))
-        self.cmd = (v_d, w_d)
         self.dcmd = (float(dcmd[0]), float(dcmd[1]))
