@@ -105,8 +105,13 @@ def main(argv=None) -> int:
                                                "value": 1.0}))
             jobs.append(("E1", c, 0, a.plant, {"kind": "scale", "channel": "omega_l",
                                                "start": 60.0, "gain": 1.2}))
+    rows = []
     with ProcessPoolExecutor(max_workers=max(1, a.workers)) as pool:
-        rows = list(pool.map(one, jobs))
+        for r in pool.map(one, jobs):   # in order, as they finish: progress on stderr
+            rows.append(r)
+            print(f"  {r['scenario']} {r['controller']} seed {r['seed']}: max {r['max']:.4f} "
+                  f"rms {r['rms']:.4f} flags {r['flags']} sat {r['saturations']}",
+                  file=sys.stderr, flush=True)
     by = {(r["scenario"], r["controller"], r["seed"]): r for r in rows if r["fault"] is None}
     print(f"plant {a.plant}: max [m] (RMS) over the steady window; diff = ftc-fixed - ftc")
     worst = 0.0
