@@ -135,3 +135,17 @@ def test_evaluate_runs_the_seeds():
     res = tuning.evaluate("pid", ("E1",), range(0, 2))
     one = tuning._one_run(("pid", None, "E1", 1))
     assert res["E1"]["worst"] >= one and res["E1"]["mean"] <= res["E1"]["worst"]
+
+
+def test_decided_gains_are_left_out_of_the_search_and_kept(tmp_path):
+    # a gain fixed by a design decision (the gain file's 'decided' entry, as ftc's eps_s)
+    res = tuning.tune("smc", budget=POPULATION, seed=1, duration=2.0, decided={"k_x": 0.3})
+    assert res["gains"]["k_x"] == 0.3 and "k_x" not in res["bounds"]
+    assert set(res["bounds"]) == set(search_space("smc")) - {"k_x"}
+    from hil.cli.tune import _decided
+
+    path = tmp_path / "g.json"
+    path.write_text(json.dumps({"controllers": {"ftc": {
+        "gains": {"eps_s": 0.5, "k_x": 0.9}, "decided": {"eps_s": "by decision"}}}}))
+    assert _decided("ftc", path) == ({"eps_s": "by decision"}, {"eps_s": 0.5})
+    assert _decided("pid", path) == ({}, {})

@@ -143,14 +143,19 @@ def min_budget(controller: str) -> int:
 
 def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
          params: Params = DEFAULT, duration: float | None = None, progress=None,
-         plant: str = TUNING_PLANT) -> dict:
+         plant: str = TUNING_PLANT, decided: dict | None = None) -> dict:
     """Tune a controller's free gains with a fixed budget of cost evaluations, on ``plant``
-    (``TUNING_PLANT``, the design model, unless told otherwise)."""
+    (``TUNING_PLANT``, the design model, unless told otherwise). ``decided``: gains fixed by
+    a design decision (name -> value; the gain file's ``decided`` entries), left out of the
+    search and held at that value in every evaluation."""
     from scipy.optimize import differential_evolution
     from scipy.stats import qmc
 
     gcls = gains_class(controller)
-    space = search_space(controller)
+    decided = dict(decided or {})
+    space = {n: b for n, b in search_space(controller).items() if n not in decided}
+    if not space:
+        raise ValueError(f"{controller}: every free gain is decided; nothing to tune")
     names = list(space)
     lo = np.log([space[n][0] for n in names])
     hi = np.log([space[n][1] for n in names])
@@ -167,7 +172,7 @@ def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
         nonlocal evals
         evals += 1
         g = {n: float(math.exp(v)) for n, v in zip(names, z)}
-        j = cost(controller, g, params, SIM_SEED, duration, plant)
+        j = cost(controller, {**decided, **g}, params, SIM_SEED, duration, plant)
         if j < best[0]:
             best[0], best[1] = j, g
         if progress is not None:
@@ -176,7 +181,8 @@ def tune(controller: str, budget: int = DEFAULT_BUDGET, seed: int = 0,
 
     differential_evolution(f, list(zip(lo, hi)), seed=seed, maxiter=maxiter, init=init,
                            polish=False, tol=0.0, atol=0.0, updating="immediate")
-    fixed = {k: v for k, v in dataclasses.asdict(defaults).items() if k not in space}
+    fixed = {**{k: v for k, v in dataclasses.asdict(defaults).items() if k not in space},
+             **decided}
     return {"gains": {**fixed, **best[1]}, "cost": best[0], "evaluations": evals,
             "budget": budget, "seed": seed, "population": pop,
             "scenarios": list(TUNING_SCENARIOS), "sim_seed": SIM_SEED, "plant": plant,

@@ -123,6 +123,17 @@ def _read_gains_file(path, option: str, exists: str = "") -> dict:
     return data
 
 
+def _decided(name: str, path) -> tuple[dict, dict]:
+    """The gains that the gain file marks as decided for ``name`` (its ``decided`` entry:
+    gain -> reason) and their values: the tuning leaves them as they are."""
+    path = Path(path)
+    if not path.exists():
+        return {}, {}
+    entry = json.loads(path.read_text(encoding="utf-8")).get("controllers", {}).get(name, {})
+    reasons = dict(entry.get("decided", {}))
+    return reasons, {k: entry["gains"][k] for k in reasons if k in entry.get("gains", {})}
+
+
 def _evaluate(names, seeds, args) -> int:
     from hil.campaign import tuning  # tuning.evaluate: looked up at the call (tests replace it)
 
@@ -160,7 +171,11 @@ def run(args) -> int:
                       file=sys.stderr, flush=True)
 
         kw = {} if args.plant == tuning.TUNING_PLANT else {"plant": args.plant}
-        res = tuning.tune(name, budget=args.budget, seed=args.seed, progress=progress, **kw)
+        reasons, decided = _decided(name, path or TUNED_GAINS_FILE)
+        res = tuning.tune(name, budget=args.budget, seed=args.seed, progress=progress,
+                          decided=decided, **kw)
+        if reasons:
+            res["decided"] = reasons
         print(file=sys.stderr)
         results[name] = res
         if path is not None:
