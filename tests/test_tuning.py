@@ -149,3 +149,12 @@ def test_decided_gains_are_left_out_of_the_search_and_kept(tmp_path):
         "gains": {"eps_s": 0.5, "k_x": 0.9}, "decided": {"eps_s": "by decision"}}}}))
     assert _decided("ftc", path) == ({"eps_s": "by decision"}, {"eps_s": 0.5})
     assert _decided("pid", path) == ({}, {})
+
+
+def test_tune_cli_refuses_a_malformed_entry_before_work(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "g.json"
+    out.write_text(json.dumps({"controllers": {"pid": ["not", "an", "object"]}}))
+    monkeypatch.setattr(tuning, "tune", lambda *a, **k: pytest.fail("tuning started"))
+    assert main(["tune", "--controller", "pid", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert re.search(r"the entry of 'pid' is not an object", err) and "Traceback" not in err

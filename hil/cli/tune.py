@@ -126,12 +126,18 @@ def _read_gains_file(path, option: str, exists: str = "") -> dict:
 def _decided(name: str, path) -> tuple[dict, dict]:
     """The gains that the gain file marks as decided for ``name`` (its ``decided`` entry:
     gain -> reason) and their values: the tuning leaves them as they are."""
+    from hil.cli import validation as V
+
     path = Path(path)
     if not path.exists():
         return {}, {}
-    entry = json.loads(path.read_text(encoding="utf-8")).get("controllers", {}).get(name, {})
-    reasons = dict(entry.get("decided", {}))
-    return reasons, {k: entry["gains"][k] for k in reasons if k in entry.get("gains", {})}
+    entry = _read_gains_file(path, "the gain file")["controllers"].get(name, {})
+    reasons = entry.get("decided", {}) if isinstance(entry, dict) else None
+    gains = entry.get("gains", {}) if isinstance(entry, dict) else None
+    if not (isinstance(reasons, dict) and isinstance(gains, dict)):
+        raise V.ValidationError(f"{str(path)!r}: the entry of {name!r} is not an object with "
+                                f"'gains' and 'decided' objects")
+    return dict(reasons), {k: gains[k] for k in reasons if k in gains}
 
 
 def _evaluate(names, seeds, args) -> int:
@@ -162,6 +168,7 @@ def run(args) -> int:
     names, path = _validate_tune(args)
     if args.evaluate is not None:
         return _evaluate(names, args.evaluate, args)
+    decisions = {name: _decided(name, path or TUNED_GAINS_FILE) for name in names}  # all first
     results = {}
     for name in names:
 
@@ -171,7 +178,7 @@ def run(args) -> int:
                       file=sys.stderr, flush=True)
 
         kw = {} if args.plant == tuning.TUNING_PLANT else {"plant": args.plant}
-        reasons, decided = _decided(name, path or TUNED_GAINS_FILE)
+        reasons, decided = decisions[name]
         res = tuning.tune(name, budget=args.budget, seed=args.seed, progress=progress,
                           decided=decided, **kw)
         if reasons:
@@ -182,7 +189,8 @@ def run(args) -> int:
             where = "--write" if path == TUNED_GAINS_FILE else f"--out {path}"
             tuning.save_tuned(name, res,
                               command=f"tmv-ftc tune --controller {name} --budget "
-                                      f"{args.budget} --seed {args.seed} {where}", path=path)
+                                      f"{args.budget} --seed {args.seed} {where}"
+                                      + (f" --plant {args.plant}" if kw else ""), path=path)
     if args.json:
         print(json.dumps(results))
     else:
