@@ -16,8 +16,10 @@ SIM_KEYS = {"scenario", "controller", "seed", "max_pos_err_ss_m", "rms_pos_err_s
 
 
 def test_simulate_json_is_one_object(capsys):
+    # the paper plant: the fairly tuned smc (docs/experiments.md §8) loses the truth plant's E1
+    # (12.7 m after 20 s), which is a result for the tables, not this JSON contract's concern
     assert main(["simulate", "--scenario", "E1", "--controller", "smc", "--duration", "20",
-                 "--json"]) == 0
+                 "--plant", "paper", "--json"]) == 0
     out = capsys.readouterr().out
     data = json.loads(out)  # exactly one JSON document: json.loads rejects trailing data
     assert SIM_KEYS <= set(data)
