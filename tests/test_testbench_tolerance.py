@@ -133,16 +133,18 @@ def test_real_bench_replays_within_tolerance(name):
 
 
 # -- the bound is not vacuous -----------------------------------------------------------------
-def _scaled_operation(prog, out_name):
+def _scaled_operation(prog, out_name, where=None):
     """The product by a constant (not 0 or +-1) nearest to the output, by breadth-first
-    search over its dependency cone."""
+    search over its dependency cone (``where``: (block, constant) it must be in and have)."""
     node = next(n for o, n, _ in prog.outputs if o == out_name)
     seen, frontier = {node.id}, [node]
     while frontier:
         nxt = []
         for n in frontier:
-            if n.op is Op.MUL and any(a.op is Op.CONST and r32(float(a.attrs.get("real", 0.0)))
-                                      not in (0.0, 1.0, -1.0) for a in n.args):
+            consts = [float(a.attrs.get("real", 0.0)) for a in n.args if a.op is Op.CONST]
+            if n.op is Op.MUL and any(r32(c) not in (0.0, 1.0, -1.0) for c in consts) and (
+                    where is None or (n.block is not None and n.block.name == where[0]
+                                      and any(abs(c - where[1]) < 1e-9 for c in consts))):
                 return n
             for a in n.args:
                 if a.id not in seen:
@@ -174,14 +176,17 @@ def _perturb(text, prog, node, ulps):
 #: TAU_L's cone (4 ULPs use 1.7 % of the tolerance), ftc's from about 4,000 ULPs (2.4e-4)
 #: of the factor 5.0 (4 ULPs use 0.7 %): ftc's torques move by up to 1.3 N m within 400
 #: cycles when every operation rounds the other way at random, so its bound is wider.
-PERTURBATIONS = [("pid", 4, 1024), ("ftc", 4, 16384)]
+#: ftc's product is named, B_a^-1's 5.0 in its SlidingModeLaw (the one the search found
+#: until the torque low-pass of f155d1b: since then the nearest product is the low-pass
+#: increment x 0.25, whose 16,384 ULPs reach 0.47 of the tolerance only).
+PERTURBATIONS = [("pid", 4, 1024, None), ("ftc", 4, 16384, ("SlidingModeLaw", 5.0))]
 
 
-@pytest.mark.parametrize("name,small,large", PERTURBATIONS)
-def test_tolerance_is_not_vacuous(name, small, large):
+@pytest.mark.parametrize("name,small,large,where", PERTURBATIONS)
+def test_tolerance_is_not_vacuous(name, small, large, where):
     prog, vec, _ = _recording(name, PERTURB_CYCLES)
     text = emit_iec(prog, vectors=vec)
-    node = _scaled_operation(prog, "TAU_L")
+    node = _scaled_operation(prog, "TAU_L", where)
     near, before, after = _perturb(text, prog, node, small)
     got = _replay(near, name, PERTURB_CYCLES)
     print(f"\n{name}: {before} -> {after}: {got}")
