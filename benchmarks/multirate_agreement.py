@@ -6,7 +6,7 @@ saturation sites, and the fault flags of the GNSS step and the encoder scale fau
         [--json out.json]
 
 Each run is ``hil.sim.runner.run(scenario, controller, seed, plant=...)``, the command
-``tmv-ftc simulate --scenario S --controller ftc|ftc-fixed --seed N --json`` runs; the fixed
+``tmv-ftc simulate --plant paper --scenario S --controller ftc|ftc-fixed --seed N --json`` runs; the fixed
 controller on the C back end (the same bits as the executor). The flag checks are those of
 ``tests/test_ftc.py`` (E1 with a 1 m GNSS step on X at 60 s: flagged within 0.5 s; a 1.2
 encoder scale fault on the left wheel at 60 s: within 2 s), for both controllers, seed 0.
