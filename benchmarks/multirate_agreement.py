@@ -5,9 +5,9 @@ saturation sites, and the fault flags of the GNSS step and the encoder scale fau
     python -m benchmarks.multirate_agreement --seeds 0-14 [--plant paper] [--workers 2]
         [--json out.json]
 
-Each run is ``hil.sim.runner.run(scenario, controller, seed, plant=...)``, the command
-``tmv-ftc simulate --plant paper --scenario S --controller ftc|ftc-fixed --seed N --json`` runs; the fixed
-controller on the C back end (the same bits as the executor). The flag checks are those of
+Each run is ``hil.sim.runner.run(scenario, controller, seed, plant=...)``, what
+``tmv-ftc simulate --plant P --scenario S --controller ftc|ftc-fixed --seed N --json`` runs;
+the fixed controller on the C back end (the same bits as the executor). The flag checks are those of
 ``tests/test_ftc.py`` (E1 with a 1 m GNSS step on X at 60 s: flagged within 0.5 s; a 1.2
 encoder scale fault on the left wheel at 60 s: within 2 s), for both controllers, seed 0.
 """
