@@ -121,3 +121,34 @@ def test_stuck_encoder_torque_against_speed():
             ctrl.u = (30.0, 10.0)
         yk = [0.0, 0.0, 0.0, 20.0 + 0.307 * (k % 2), 20.0 - 0.307 * (k % 2)]
         assert ctrl._stuck_test(yk, new) == [False, False]
+
+
+@pytest.mark.parametrize("name", ["ftc", "ftc-fixed"])
+def test_stuck_encoder_is_flagged_when_the_torque_moves(name):
+    """A left encoder stuck at its reading from 20 s, then the left motor at 50 % from 20.5 s:
+    the command rises by ~10 N m, the frozen reading cannot follow, and the torque-against-speed
+    test flags omega_l at 21.47 s (float and program alike). Before issue 19 nothing tested
+    it. (The 1.5 s of stuck readings before it have already pulled the estimate off: the right
+    wheel is flagged at 23.7 s as well and the controller stops, MODE_STOP.)"""
+    from hil.sim.faults import ActuatorFault
+
+    sc = SCENARIOS["E1"].with_faults(FaultSchedule(
+        sensor=(SensorFault(kind="stuck", channel="omega_l", start=20.0),),
+        actuator=(ActuatorFault(side="left", eta=0.5, start=20.5),)))
+    ctrl = (make_controller("ftc") if name == "ftc"
+            else make_fixed_controller("ftc", backend="c"))
+    times = {}
+    step = ctrl.step
+
+    def probed(meas, ref):
+        u = step(meas, ref)
+        k = len(times.setdefault("_k", [])) + 1
+        times["_k"].append(k)
+        flags = (set(ctrl.flag_times) if name == "ftc" else _status_flags(ctrl))
+        if "omega_l" in flags and "omega_l" not in times:
+            times["omega_l"] = k * ctrl.period
+        return u
+
+    ctrl.step = probed
+    run(sc, ctrl, seed=0, duration=23.0)
+    assert 20.5 < times["omega_l"] < 22.0, times.get("omega_l")
