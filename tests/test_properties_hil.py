@@ -326,3 +326,25 @@ def test_gap_of_n_frames_holds_or_stops_as_the_table_says(msg, gap, kind):
         entry = int(np.argmax(modes >= Mode.SAFE_STOP))
         assert entry == k0 + AGE_SCANS, entry
         assert b["safe_state_entries"] == 1
+
+
+def _recovery_error(controller: str, t_off: float, length: float, ack_after: float) -> float:
+    """The position error RECOVER_S after the acknowledge of a GNSS silence in E1, seed 1."""
+    t0, t1 = t_off, t_off + length
+    t_ack = t1 + ack_after
+    msgs = GROUPS["gnss"][0]
+    ev = ((t0, _silence(msgs, True)), (t1, _silence(msgs, False)))
+    res = run_hil(get_scenario("E1"), make_controller(controller), seed=1,
+                  duration=t_ack + RECOVER_S, config=HilConfig(events=ev, acks=(t_ack,)))
+    tr = res.run.trace
+    return float(np.hypot(tr.state[-1, 0] - tr.ref[-1, 0], tr.state[-1, 1] - tr.ref[-1, 1]))
+
+
+@pytest.mark.parametrize("controller", ["ftc", "ftc-fixed"])
+@pytest.mark.xfail(strict=True, reason="open defect (found by the property above since the "
+                   "torque filter of f155d1b): restarted after a 0.79 s GNSS silence at 1.5 s of "
+                   "E1's start-up, the ftc (float and program alike) enters a +-40 N m limit "
+                   "cycle and is 1.6 m off 12 s after the ack; a strict xfail: it fails as soon "
+                   "as the controller recovers")
+def test_regression_ftc_recovers_from_a_long_gnss_silence_in_its_start_up(controller):
+    assert _recovery_error(controller, 1.50, 0.79, 0.30) < RECOVER_M
