@@ -296,12 +296,17 @@ def draw_inputs(data, prog):
 
 
 def draw_states(data, prog):
+    """The whole state storage: the states, then the holds of the rated blocks."""
     out = []
     for s in prog.states:
         if s.type.is_bool:
             out.append(data.draw(st.booleans(), label=s.name))
         else:
             out.append(data.draw(st.integers(s.type.lo, s.type.hi), label=s.name))
+    for h in prog.holds:
+        t = h.node.type
+        out.append(data.draw(st.booleans() if t.is_bool else st.integers(t.lo, t.hi),
+                             label=f"hold %{h.node.id}"))
     return out
 
 
@@ -440,6 +445,8 @@ def _one_step_bound_check(prog, fx, ideal, states, inputs):
     fx.S[:] = states
     for s in prog.states:
         ideal.S[s.index] = states[s.index] if s.type.is_bool else _real(s.read, states[s.index])
+    for h in prog.holds:            # a rated block's held values (ir docstring, "Rates")
+        ideal.S[h.index] = states[h.index] if h.node.is_bool else _real(h.node, states[h.index])
     fx.step(inputs)
     ideal.step(inputs)
     if any(bool(fx.V[n.id]) != bool(ideal.V[n.id]) for n in prog.nodes if n.op is Op.CMP):
@@ -663,10 +670,12 @@ def test_ftc_step_traced_memory_does_not_grow(ftc_fixed):
     lines for ftc), so a traced step is about 1000 times slower; the 10 000-step check is
     the getallocatedblocks one above. The gain schedule refreshes each gain state once per
     cycle of ``gain_slices`` scans and holds the same int object in between, so the traced
-    warm-up and the measurement are one cycle each: every state's value has then been
-    replaced under tracing once before the base is taken."""
+    warm-up and the measurement are whole cycles of it and of the multi-rate frame (the slow
+    blocks' holds are replaced once per frame). Measured: the growth falls with the length of
+    the traced warm-up, 1,120 / 708 / 416 / 64 bytes at 5 / 10 / 20 / 40 scans (objects first
+    replaced under tracing), so both are 8 frames long."""
     prog, exe = ftc_fixed
-    cycle = ObserverGains().gain_slices
+    cycle = 8 * math.lcm(ObserverGains().gain_slices, prog.hyperperiod)
     images = ftc_images(prog)
     exe.reset()
     _run(exe, images, 200)
