@@ -266,6 +266,8 @@ def _tol_literal(x: float) -> str:
     return real_literal(float(f))
 
 
+# long function: writes one POU's text top to bottom, declarations then body, in the
+# order the PLC engineer reads it
 def testbench_pou(em: IrEmitter, vec: Vectors, kind: str = "program") -> tuple[Pou, list[Var]]:
     """The test bench POU and its vector arrays and tolerance constants (the caller puts
     them in the POU as ``VAR CONSTANT`` or in a global data block)."""

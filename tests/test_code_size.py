@@ -35,16 +35,7 @@ REASON = re.compile(r"^\s*#\s*long function:\s*\S")
 #: "path::qualified name" -> its length in lines when it was listed (2026-12-18, commit
 #: 0feab4d). The lead empties this: a function leaves it when it is split or carries its own
 #: ``# long function:`` reason (``python tests/test_code_size.py`` names stale entries).
-PENDING = {
-    "firmware_model/programs/fdi.py::fdi_block": 107,
-    "firmware_model/programs/ftc.py::build": 187,
-    "firmware_model/programs/observers.py::gain_schedule_block": 110,
-    "codegen/st/parse.py::parse_pous": 96,
-    "codegen/testbench.py::testbench_pou": 114,
-    "hil/campaign/cases.py::plot_campaign": 100,
-    "hil/can/nodes.py::ControllerNode.scan": 84,
-    "hil/sim/scenarios.py::load_scenario": 82,
-}
+PENDING: dict = {}
 
 
 class Long(NamedTuple):

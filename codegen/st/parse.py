@@ -318,6 +318,8 @@ def parse_types(text: str) -> list[TypeDecl]:
     return out
 
 
+# long function: the parser's dispatch over the POU kinds and their sections, one
+# branch each, as IEC 61131-3 §3 lists them
 def parse_pous(text: str) -> list[ParsedPou]:
     """Every FUNCTION / FUNCTION_BLOCK / PROGRAM of ``text`` as blark parse trees (TYPE
     blocks are read by ``parse_types``)."""

@@ -39,6 +39,8 @@ def warmup_updates(t_warmup: float, period: float) -> int:
     return n
 
 
+# long function: one FUNCTION_BLOCK of the generated code: the residual tests of the five
+# channels and the isolation logic in the order of docs/ftc.md §4
 def fdi_block(p: ProgramBuilder, params, gains, y, new, x, f_p, f_w, armed: Sig,
               running: Sig, faulty, u_f, u_eff):
     """Returns (valid', f_p', faulty', (sin, cos), u_eff_f): the channels the observer may use this

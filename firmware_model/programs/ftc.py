@@ -45,6 +45,8 @@ SPLIT_PRODUCTS = False
 SPLIT_CONST_PRODUCTS = True
 
 
+# long function: the program's top level in scan order, one call per block, as the generated
+# program reads; split, the schedule would be scattered over functions
 def build(params, gains, target=S7_1200, gainset=None, rates=None):
     """The IR of ``ftc`` with ``gains`` (an ``FTCGains``) and the committed gain file.
 

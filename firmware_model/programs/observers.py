@@ -56,6 +56,8 @@ RANGES = {
 }
 
 
+# long function: one FUNCTION_BLOCK of the generated code, its statements in the order
+# the reference's gain schedule runs them (a split would split the FB's text the same way)
 def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int = 1,
                         period: int = 1, phase: int = 0):
     """The interpolated gains: dict name -> matrix (list of rows of Sig; None for rows that

@@ -511,6 +511,7 @@ def _window_text(verdicts: list[Verdict]) -> str:
     return f"{STEADY_FROM_S:g} s-end"
 
 
+# long function: one figure, its panels drawn in order, each a few lines
 def plot_campaign(verdicts: list[Verdict], out: str | Path, label: str | None = None
                   ) -> list[str]:
     """max error distribution per controller; error against fault magnitude, one panel per

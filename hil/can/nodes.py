@@ -389,6 +389,8 @@ class ControllerNode:
                     lost.add(group)
         return lost
 
+    # long function: one PLC scan of the controller node in order (receive, E2E checks, the
+    # safe-state machine, the controller, send), as docs/hil.md describes the scan
     def scan(self, t: float) -> tuple[float, float]:
         if self.t_start is None:
             self.t_start = t

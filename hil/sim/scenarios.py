@@ -195,6 +195,8 @@ def check_reference(scenario: Scenario, params: Params = DEFAULT,
 _POSITIVE_FIELDS = {"circle": ("radius",), "figure_eight": ("ax", "ay")}
 
 
+# long function: the keys of a scenario file checked in order, each with its own
+# error message
 def load_scenario(path: str | Path) -> Scenario:
     """A user scenario from TOML or JSON::
 
