@@ -21,7 +21,7 @@ from firmware_model.params import DEFAULT, Params, Vehicle
 from hil.sim.shapes import ARRAY, SCALAR, rk4, scalar_form
 
 __all__ = ["Actuator", "TrackForces", "Plant", "BatchedPlant", "rhs", "track_forces",
-           "slip_from_force"]
+           "slip_from_force", "drive_command"]
 
 N_STATE = 8
 
@@ -147,6 +147,12 @@ def _drive_inputs(veh: Vehicle, tau_L_eff, tau_R_eff, ops):
     return F_dx, tau_d, 1.0 / (r * (1.0 - thL)), 1.0 / (r * (1.0 - thR)), thL, thR
 
 
+def drive_command(tau, lim: float, ops=SCALAR):
+    """The drive's current limit on a torque command, either shape: a NaN command is zero
+    torque, then the command is held within +-lim (MODEL.md §2; both plants use it)."""
+    return ops.clip(ops.where(tau != tau, 0.0, tau), -lim, lim)
+
+
 class Actuator:
     """Motor model: saturation at +-tau_max, then efficiency eta (MODEL.md §2)."""
 
@@ -155,15 +161,7 @@ class Actuator:
 
     def apply(self, tau_L: float, tau_R: float, eta_L: float, eta_R: float) -> tuple[float, float]:
         lim = self.tau_max
-        tau_L = float(tau_L)
-        tau_R = float(tau_R)
-        if not (tau_L == tau_L):  # NaN command: the drive treats it as zero torque
-            tau_L = 0.0
-        if not (tau_R == tau_R):
-            tau_R = 0.0
-        tau_L = lim if tau_L > lim else (-lim if tau_L < -lim else tau_L)
-        tau_R = lim if tau_R > lim else (-lim if tau_R < -lim else tau_R)
-        return eta_L * tau_L, eta_R * tau_R
+        return (eta_L * drive_command(float(tau_L), lim), eta_R * drive_command(float(tau_R), lim))
 
 
 class Plant:
@@ -231,9 +229,7 @@ class BatchedPlant(Plant):
     def step_command(self, tau_L, tau_R, eta_L, eta_R, n: int):
         """:meth:`Plant.step_command` over arrays (B,): NaN -> 0, within +-tau_max, times eta."""
         lim = self.veh.tau_max
-        eff = []
-        for c, e in ((tau_L, eta_L), (tau_R, eta_R)):
-            c = np.where(np.isnan(c), 0.0, c)
-            eff.append(e * np.where(c > lim, lim, np.where(c < -lim, -lim, c)))
+        eff = (eta_L * drive_command(np.asarray(tau_L, dtype=float), lim, ARRAY),
+               eta_R * drive_command(np.asarray(tau_R, dtype=float), lim, ARRAY))
         self.advance(eff[0], eff[1], n)
-        return tuple(eff)
+        return eff

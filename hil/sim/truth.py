@@ -38,6 +38,7 @@ import numpy as np
 
 from firmware_model.errors import UserError
 from firmware_model.params import DEFAULT, Params, Vehicle
+from hil.sim.plant import drive_command
 from hil.sim.shapes import ARRAY, SCALAR, rk4, scalar_form
 
 __all__ = ["Patch", "Ground", "TruthParams", "TRUTH", "TruthPlant", "BatchedTruthPlant",
@@ -159,9 +160,9 @@ def _truth_terms(veh: Vehicle, tp: TruthParams, ops=SCALAR):
     Mj = tp.J_drive / (r * r)                    # drivetrain inertia as mass per side
     inv_Mx = 1.0 / (M + 2.0 * Mj)
     inv_M = 1.0 / M
-    inv_I = 1.0 / (veh.I + 2.0 * Mj * hB * hB)
+    I_eff = veh.I + 2.0 * Mj * hB * hB           # yaw inertia with the drivetrain's
+    inv_I = 1.0 / I_eff
     M_side = 0.5 * M + Mj                        # a track's share in the stick band
-    I_eff = veh.I + 2.0 * Mj * hB * hB
     inv_r = 1.0 / r
     K_L = tp.K_shear / L
     den_min = K_L / tp.slip_max                  # 1 - f below which the slip is slip_max
@@ -301,19 +302,16 @@ class TruthPlant:
     def state(self) -> np.ndarray:
         return np.array(self.x)
 
-    def _command(self, tau_L, tau_R):
-        lim = self.veh.tau_max
-        out = []
-        for c in (float(tau_L), float(tau_R)):
-            c = 0.0 if c != c else c             # NaN command: the drive treats it as zero
-            out.append(lim if c > lim else (-lim if c < -lim else c))
-        return out
+    #: a command or efficiency as this shape holds it
+    _value = staticmethod(float)
 
     def step_command(self, tau_L, tau_R, eta_L, eta_R, n: int):
-        """Hold the commands (NaN -> 0, within +-tau_max: the drive's current limit) and the
-        efficiencies for n steps; returns the delivered torques (tau_L, tau_R) at the end."""
-        cL, cR = self._command(tau_L, tau_R)
-        self._held = (cL, cR, eta_L, eta_R)
+        """Hold the commands (NaN -> 0, within +-tau_max: the drive's current limit,
+        ``hil.sim.plant.drive_command``) and the efficiencies for n steps; returns the
+        delivered torques (tau_L, tau_R) at the end."""
+        v, lim = self._value, self.veh.tau_max
+        self._held = (drive_command(v(tau_L), lim, self.ops),
+                      drive_command(v(tau_R), lim, self.ops), v(eta_L), v(eta_R))
         self.s = rk4(self._rhs, self.s, self.h, n, self._held)
         self.t += n * self.h
         return self.last_tau_eff
@@ -324,7 +322,7 @@ class TruthPlant:
 
     def forces(self) -> dict:
         """The named terms at the current state and held commands."""
-        return self._model(self.veh, self.truth, SCALAR)(*self.s, *self._held, forces=True)[1]
+        return self._rhs(*self.s, *self._held, forces=True)[1]
 
     @property
     def slip(self):
@@ -352,23 +350,9 @@ class BatchedTruthPlant(TruthPlant):
     def _initial(x0):
         return [np.array(v, dtype=np.float64) for v in x0]
 
-    def _command(self, tau_L, tau_R):
-        lim = self.veh.tau_max
-        out = []
-        for c in (np.asarray(tau_L, dtype=float), np.asarray(tau_R, dtype=float)):
-            c = np.where(np.isnan(c), 0.0, c)
-            out.append(np.where(c > lim, lim, np.where(c < -lim, -lim, c)))
-        return out
-
-    def step_command(self, tau_L, tau_R, eta_L, eta_R, n: int):
-        cL, cR = self._command(tau_L, tau_R)
-        self._held = (cL, cR, np.asarray(eta_L, dtype=float), np.asarray(eta_R, dtype=float))
-        self.s = rk4(self._rhs, self.s, self.h, n, self._held)
-        self.t += n * self.h
-        return self.last_tau_eff
-
-    def forces(self) -> dict:
-        return self._model(self.veh, self.truth, ARRAY)(*self.s, *self._held, forces=True)[1]
+    @staticmethod
+    def _value(v):
+        return np.asarray(v, dtype=float)
 
 
 # -- steady turns and the vehicle's envelope ------------------------------------------------------
