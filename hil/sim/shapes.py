@@ -18,8 +18,11 @@ shapes (MODEL.md §2: the plant integrates with RK4 at a fixed step while the to
 
 from __future__ import annotations
 
+import ast
 import functools
+import inspect
 import math
+import textwrap
 from collections.abc import Callable
 
 import numpy as np
@@ -133,10 +136,6 @@ def scalar_form(factory: Callable) -> Callable:
     ``(lo if x < lo else (hi if x > hi else x))``; the same arithmetic, without a Python call per
     selection (a right-hand side of the truth plant has a dozen of them). The result is
     compiled once, in the factory's module namespace; call it with ``ops=SCALAR``."""
-    import ast
-    import inspect
-    import textwrap
-
     tree = ast.parse(textwrap.dedent(inspect.getsource(factory)))
     fdef = tree.body[0]
     fdef.decorator_list = []
