@@ -64,11 +64,11 @@ class H2Spec:
     #: Unknown-input intensities [per sqrt(s)]: velocity rows v_x, v_y, omega (m/s^2, rad/s^2),
     #: disturbance random walk on v_x, v_y, omega rows, slip / encoder offset random walk.
     q_velocity: tuple[float, float, float] = (1.0, 0.3, 2.0)
-    q_disturbance: tuple[float, float, float] = (0.3, 0.003, 0.3)
+    q_disturbance: tuple[float, float, float] = (0.3, 0.03, 0.3)
     #: Leak [1/s] of the disturbance states on the v_x, v_y, omega rows: d' = -leak d + w, a
     #: first-order Gauss-Markov model instead of a random walk (docs/synthesis.md §4). The
     #: observer integrates the same leak (``ObserverGains.d_leak``, read from the gain file).
-    leak_disturbance: tuple[float, float, float] = (0.0, 0.05, 0.0)
+    leak_disturbance: tuple[float, float, float] = (0.0, 0.0, 0.0)
     q_wheel: tuple[float, float] = (0.2, 0.2)
     #: A node where a track moves slower than this [m/s] (|v_x -+ omega B/2| < standstill_vx;
     #: on the grid: v_x = 0, omega = 0) takes the mean of the Kalman gains at

@@ -85,16 +85,53 @@ def test_the_controllers_integrate_the_leak_the_tables_were_designed_with():
     from firmware_model.programs.registry import build_program
 
     gs = load_gains()
-    assert gs.disturbance_leak == (0.0, 0.05, 0.0)
+    # no leak since issue 19 (docs/synthesis.md §4: the truth plant's lateral force)
+    assert gs.disturbance_leak == (0.0, 0.0, 0.0)
     assert make_controller("ftc").obs.g.d_leak == gs.disturbance_leak
     import dataclasses
 
     from firmware_model.programs import ftc as ftc_program
     from firmware_model.programs.registry import program_gains
 
-    no_leak = dataclasses.replace(gs, spec={**gs.spec, "h2": {**gs.spec["h2"],
-                                                             "leak_disturbance": [0, 0, 0]}})
-    assert no_leak.disturbance_leak == (0.0, 0.0, 0.0)
-    leaky = build_program("ftc").text()
-    plain = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=no_leak).text()
+    with_leak = dataclasses.replace(gs, spec={**gs.spec, "h2": {
+        **gs.spec["h2"], "leak_disturbance": [0, 0.05, 0]}})
+    assert with_leak.disturbance_leak == (0.0, 0.05, 0.0)
+    plain = build_program("ftc").text()
+    leaky = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=with_leak).text()
     assert leaky != plain   # the program reads the leak from the gain file
+
+
+def test_the_lateral_disturbance_is_held_until_the_tests_arm():
+    """ObserverGains.hold_lateral_until_armed (docs/synthesis.md §4): d_y stays 0 during the
+    start-up transient of E2 and moves once the residual tests are armed; the program holds
+    it the same way (its text differs with the hold off)."""
+    import dataclasses
+
+    from firmware_model.controllers import make_controller
+    from firmware_model.programs import ftc as ftc_program
+    from firmware_model.programs.registry import program_gains
+    from hil.sim.runner import run
+    from hil.sim.scenarios import get_scenario
+
+    ctrl = make_controller("ftc")
+    res = run(get_scenario("E2"), ctrl, seed=0, duration=12.0)
+    d_y = res.trace.estimates["d_hat"][:, 4]
+    armed_at = ctrl.flag_times  # no flags: use the arming time from the controller's log
+    assert not armed_at and ctrl.armed
+    t = res.trace.t
+    est = res.trace.estimates
+    moving = np.flatnonzero(d_y != 0.0)
+    assert moving.size, "d_y never moved after arming"
+    first = moving[0]
+    assert t[first] >= ctrl.gains.arm_time  # held through at least the arming time
+    assert np.all(d_y[:first] == 0.0) and est["x_hat"][first - 1, 4] != 0.0
+    gs = load_gains()
+    og_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
+    import firmware_model.programs.ftc as mod
+    saved = mod.ObserverGains
+    try:
+        mod.ObserverGains = lambda: dataclasses.replace(saved(), hold_lateral_until_armed=False)
+        free_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
+    finally:
+        mod.ObserverGains = saved
+    assert og_text != free_text

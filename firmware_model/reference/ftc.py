@@ -226,7 +226,8 @@ class FTC(Controller):
         else:
             self._isolate(y, valid)
             try:
-                obs.step(y, valid, u_eff)
+                obs.step(y, valid, u_eff, hold_lateral=(
+                    self.observer_gains.hold_lateral_until_armed and not self.armed))
             except (ArithmeticError, ValueError):
                 obs.x[:] = math.nan  # handled below like any numerical breakdown
         if not (np.all(np.isfinite(obs.x)) and np.all(np.isfinite(obs.d))

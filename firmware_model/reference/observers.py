@@ -86,6 +86,10 @@ class ObserverGains:
     #: sets it from the gain file (``GainSet.disturbance_leak``), which the H2 tables were
     #: designed with (docs/synthesis.md §4).
     d_leak: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: Hold the lateral disturbance d_y (the v_y row) until the residual tests arm (the
+    #: vehicle tracks, ``FTC.armed``): with no leak, d_y would otherwise keep what the
+    #: start-up transient put there (docs/synthesis.md §4, "lateral disturbance").
+    hold_lateral_until_armed: bool = True
     #: The gain file's tables are re-interpolated in this many slices, one per scan
     #: (``firmware_model.gain_schedule``; 1: all of them every scan). The PLC program uses
     #: the same schedule: it saves 15 % of the S7-1200 scan (docs/firmware.md, "Budget").
@@ -176,9 +180,11 @@ class ObserverHierarchy:
             v[i] = math.copysign(min(mag, g.bound * abs(e[i])), s)
         return v
 
-    def step(self, y, valid, u_eff) -> None:
+    def step(self, y, valid, u_eff, hold_lateral: bool = False) -> None:
         """One period: ``substeps`` Euler steps (default 1) of the continuous observer with the
-        period's measurement held (zero-order hold) and last period's torques.
+        period's measurement held (zero-order hold) and last period's torques; with
+        ``hold_lateral`` the lateral disturbance d_y keeps its value (the FTC holds it until
+        its residual tests arm, ``ObserverGains.hold_lateral_until_armed``).
 
         At standstill the friction slope makes the observer's closed loop stiff (|lambda|max
         = 335 1/s for the H2 tables, so h |lambda| = 3.3 at h = 10 ms, beyond explicit Euler's
@@ -194,6 +200,7 @@ class ObserverHierarchy:
         veh = self.veh
         gains = self.gain(self.x[3], self.x[5])
         Lx, Ld, Lw = gains["L_x"], gains["L_d"], gains["L_w"]
+        d_y = self.d[4]
         self.e_y = self.output_error(y, valid)
         v = self.sliding_term(self.e_y)
         e = self.e_y
@@ -221,6 +228,8 @@ class ObserverHierarchy:
                 dd[3 + r] -= g.d_leak[r] * self.d[3 + r]
             self.d = self.d + h * dd
             self.f_w = self.f_w + h * (Lw @ ev)
+        if hold_lateral:
+            self.d[4] = d_y
         self.x[2] = wrap_angle(self.x[2])
 
     def update(self, y, valid, u_eff) -> None:
