@@ -341,10 +341,11 @@ def _recovery_error(controller: str, t_off: float, length: float, ack_after: flo
 
 
 @pytest.mark.parametrize("controller", ["ftc", "ftc-fixed"])
-@pytest.mark.xfail(strict=True, reason="open defect (found by the property above since the "
-                   "torque filter of f155d1b): restarted after a 0.79 s GNSS silence at 1.5 s of "
-                   "E1's start-up, the ftc (float and program alike) enters a +-40 N m limit "
-                   "cycle and is 1.6 m off 12 s after the ack; a strict xfail: it fails as soon "
-                   "as the controller recovers")
 def test_regression_ftc_recovers_from_a_long_gnss_silence_in_its_start_up(controller):
+    """Found by the property above (its local database) after the torque filter of f155d1b:
+    restarted after a 0.79 s GNSS silence at 1.5 s of E1's start-up (ack 0.30 s after), the
+    ftc (float and program alike) entered a +-40 N m limit cycle and was 1.6 m off 12 s after
+    the ack. The cause: the law's integral wound up to its clamp while the demand sat beyond
+    +-tau_max (the anti-windup held it only while the rate limit acted); it now holds while
+    the clip acts too (docs/ftc.md §5, "Restart"): 0.068 m (ftc), 0.069 m (ftc-fixed)."""
     assert _recovery_error(controller, 1.50, 0.79, 0.30) < RECOVER_M

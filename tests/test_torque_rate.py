@@ -53,6 +53,24 @@ def test_rate_limit_bounds_the_step_and_holds_the_integral():
     assert tau[0] == DEFAULT.vehicle.tau_max and free.integral[0] < 0.0
 
 
+def test_integral_holds_while_the_demand_is_beyond_the_torque_limit():
+    """The restart decision (docs/ftc.md §5): behind the filter the rate limit acts on the
+    first scan only (then the filter's step 0.25 (40 - tau) is below 8 N m), while the law
+    asks for more than tau_max on every scan; the integral holds as long as the clip acts
+    (with the rate limit's hold alone it wound to its clamp, -0.5, in 26 scans), and runs
+    again once the demand is within the limit."""
+    lim = DEFAULT.vehicle.tau_max
+    law = SlidingModeLaw(DEFAULT.vehicle, SlidingModeGains(torque_filter=0.03,
+                                                           torque_step=8.0), 0.01)
+    for k in range(100):  # 1 m/s too slow: a demand far beyond tau_max
+        tau = law.step((0.0, 0.0), (1.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (1.0, 1.0))
+        assert law.limited and law.integral == [0.0, 0.0], k
+    assert tau[0] == pytest.approx(lim) and tau[1] == pytest.approx(lim)
+    for _ in range(3):  # 1 cm/s too slow: the demand within the limit
+        law.step((0.99, 0.0), (1.0, 0.0), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (1.0, 1.0))
+    assert law.integral[0] < 0.0
+
+
 @pytest.mark.parametrize("name", ["ftc", "ftc-fixed"])
 def test_torque_is_smooth_on_e3(name):
     scenario = get_scenario("E3")

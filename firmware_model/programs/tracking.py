@@ -183,6 +183,7 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
         Bi = ((d / det, -b / det), (-c / det, a / det))
         lim = veh.tau_max
         taus = []
+        demand = []
         for i in (0, 1):
             u = w[0] * p.const(Bi[i][0]) + w[1] * p.const(Bi[i][1])
             # LIMIT(u / eta) = LIMIT(LIMIT(u, +-lim) / eta) for eta in (0, 1]: the quotient
@@ -190,6 +191,7 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             u_c = limit(-lim, u, lim)
             tau = divide(u_c, maximum(eta[i], sg.eta_comp_min), -5.0 * lim, 5.0 * lim)
             taus.append(limit(-lim, tau, lim))
+            demand.append((u, tau))
         integrate = None
         if sg.torque_filter > 0.0 or sg.torque_step > 0.0:
             # the torque command's low-pass and rate limit (decision, docs/ftc.md §5); the
@@ -198,15 +200,19 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             r = sg.torque_step if sg.torque_step > 0.0 else 2.0 * lim
             limited = []
             for i in (0, 1):
+                # the law's demand beyond +-tau_max: |u| > lim, or |u / eta| > lim
+                u, tau = demand[i]
+                beyond = (abs(u) > p.const(lim)) | (abs(tau) > p.const(lim))
                 last = p.state(f"tau_cmd_{'LR'[i]}", -lim, lim, doc="last torque command")
                 inc = (taus[i] - last) * p.const(a) if a < 1.0 else taus[i] - last
-                limited.append(abs(inc) > p.const(r))
+                limited.append(beyond | (abs(inc) > p.const(r)))
                 taus[i] = limit(-lim, last + limit(-r, inc, r), lim)
                 last.next(taus[i])
             integrate = ~(limited[0] | limited[1])
         for i in (0, 1):
             taus[i].named(f"tau_{'LR'[i]}")
             nxt = limit(-sg.int_limit, ints[i] + rho[i] * p.const(T), sg.int_limit)
-            # anti-windup: the integral holds while the rate limit acts
+            # anti-windup: the integral holds while the clip to +-tau_max or the rate limit
+            # acts (the restart decision, docs/ftc.md §5)
             ints[i].next(nxt if integrate is None else select(integrate, nxt, ints[i]))
     return taus[0], taus[1]

@@ -31,8 +31,13 @@ paper); k_c3 and eps_s are free gains that go through the tuning procedure.
 Decision (smooth torque, docs/ftc.md §5): the torque command passes a first-order low-pass
 with time constant ``torque_filter`` and a rate limit of ``torque_step`` per period, in that
 order, after the clip to +-tau_max; the filter's state is the last command. While the rate
-limit acts on either side, the integral holds (anti-windup: the command is not what the law
-asked for). Both are off (0) by default here; ``FTCGains`` turns them on. Inside the
+limit or the clip to +-tau_max acts on either side, the integral holds (anti-windup: the
+command is not what the law asked for; ``limited``). The clip's share is the restart
+decision of docs/ftc.md §5: with the rate limit's share alone, the integral ran into its
+clamp +-int_limit (beta_c int_limit = 1.6 m/s on s) while the demand sat beyond +-tau_max
+in a large transient, and the filtered loop did not come back from that (a +-40 N m limit
+cycle after a restart). Both are off (0) by default here; ``FTCGains`` turns them on; with
+both off the law has only the clamp (the EKF peer's law as it was tuned). Inside the
 boundary layer the law is a PI controller on e with the proportional gain
 Kp = beta_c (eps^-1/2 + eps^1/2) + k_c1 eps^-1/2 + k_c2 eps^1/2 + k_c3 / eps, so the torque's
 scan-to-scan noise is about Kp times that of the velocity estimate: the filter lowers the
@@ -122,7 +127,7 @@ class SlidingModeLaw:
     def reset(self) -> None:
         self.integral = [0.0, 0.0]
         self.tau = [0.0, 0.0]  # the last command: the torque filter's state
-        self.limited = False   # the rate limit acted in the last period
+        self.limited = False   # the rate limit or the clip acted in the last period
 
     def step(self, x_a, xd_a, xd_dot_a, f_a, d_a, eta_hat) -> tuple[float, float]:
         """One period. All arguments are pairs over (v_x, omega):
@@ -147,13 +152,16 @@ class SlidingModeLaw:
         u = (Bi[0][0] * w[0] + Bi[0][1] * w[1], Bi[1][0] * w[0] + Bi[1][1] * w[1])
         lim = self.veh.tau_max
         em = g.eta_comp_min
-        tau = [clip(u[0] / max(eta_hat[0], em), -lim, lim),
-               clip(u[1] / max(eta_hat[1], em), -lim, lim)]
+        q = (u[0] / max(eta_hat[0], em), u[1] / max(eta_hat[1], em))
+        tau = [clip(q[0], -lim, lim), clip(q[1], -lim, lim)]
         limited = False
         if g.torque_filter > 0.0 or g.torque_step > 0.0:
             a = self.T / (g.torque_filter + self.T)
             r = g.torque_step if g.torque_step > 0.0 else 2.0 * lim
             for i in (0, 1):
+                # the law's demand beyond +-tau_max (|u| > lim or |u / eta| > lim, as the
+                # program compares: it clips u before the division)
+                limited = limited or abs(u[i]) > lim or abs(q[i]) > lim
                 inc = a * (tau[i] - self.tau[i])
                 limited = limited or abs(inc) > r
                 tau[i] = clip(self.tau[i] + clip(inc, -r, r), -lim, lim)
