@@ -63,7 +63,7 @@ class H2Spec:
     r_sigma: tuple[float, float, float, float, float] = (0.5, 0.5, 0.157, 1.0, 1.0)
     #: Unknown-input intensities [per sqrt(s)]: velocity rows v_x, v_y, omega (m/s^2, rad/s^2),
     #: disturbance random walk on v_x, v_y, omega rows, slip / encoder offset random walk.
-    q_velocity: tuple[float, float, float] = (1.0, 0.3, 6.0)
+    q_velocity: tuple[float, float, float] = (1.0, 0.3, 2.0)
     q_disturbance: tuple[float, float, float] = (0.3, 0.03, 0.3)
     #: Leak [1/s] of the disturbance states on the v_x, v_y, omega rows: d' = -leak d + w, a
     #: first-order Gauss-Markov model instead of a random walk (docs/synthesis.md §4). The
