@@ -329,11 +329,11 @@ def _worst_share(vec, got):
 
 @pytest.mark.parametrize("name", ["pid", "smc", pytest.param("ftc", marks=pytest.mark.xfail(
     strict=True, reason="open defect (found when the restart fix 717a0b6 met the lateral H2 "
-    "design b13ce07; each passes alone): under random rounding (seeds 1000101, 1000202) a "
-    "branch of the ftc REAL program evaluates the other way at cycle 194 of the E3 recording "
-    "(tau_L jumps 0.14 N m, no state diverged the cycle before), beyond the 0.157 N m "
-    "tolerance; docs/codegen.md, 'Why the bound is statistical'. A strict xfail: it fails as "
-    "soon as the tolerance holds again"))])
+    "design b13ce07; each passes alone): the anti-windup hold's comparison u/eta > tau_max on "
+    "E3's weak right motor flips under random rounding at cycle 193 (seed 1000101), the "
+    "integral of omega then differs by T rho and tau_L by 0.14 N m at 194, beyond its "
+    "0.157 N m tolerance: the demand sits at the clip, where the hold makes the threshold an "
+    "equilibrium; docs/codegen.md. A strict xfail: it fails as soon as the tolerance holds"))])
 def test_other_faithful_evaluations_pass(name):
     """Runs the tolerance was not derived from: random rounding with other seeds, and a
     compiler that keeps every REAL temporary in double precision (x87-like). Measured on
