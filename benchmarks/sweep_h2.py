@@ -14,8 +14,9 @@ tables. This is the measurement behind the decisions in docs/synthesis.md §4.
 ``--design`` may be repeated; each is a ``;``-separated list of ``field=v1,v2,...`` overrides of
 ``H2Spec`` (a tuple field takes its full tuple). ``--q`` is a shortcut: one design per value of
 the lateral (v_y) disturbance intensity, with ``--leak`` as the lateral leak. With neither, the
-committed design is measured. ``--seeds A-B`` (inclusive) or ``N`` (seeds 0..N-1): tune and
-choose on 0-4, report the held-out 5-14 too (docs/experiments.md).
+committed design is measured. ``--seeds A-B`` (inclusive) or ``A``, as ``tmv-ftc tune
+--evaluate`` reads them: tune and choose on 0-4, report the held-out 5-14 too
+(docs/experiments.md).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+from hil.cli.tune import seed_range
 
 
 def parse_design(text: str) -> dict:
@@ -53,13 +56,6 @@ def parse_design(text: str) -> dict:
     return out
 
 
-def parse_seeds(text: str) -> list[int]:
-    if "-" in text:
-        a, b = (int(v) for v in text.split("-"))
-        return list(range(a, b + 1))
-    return list(range(int(text)))
-
-
 def design_tables(overrides: dict):
     """The committed gain set with its H2 tables re-solved for ``overrides``."""
     from firmware_model.gains import load_gains
@@ -77,7 +73,6 @@ def design_tables(overrides: dict):
 def _run(job):
     path, scenario, seed, plant = job
     from firmware_model.controllers import make_controller
-    from firmware_model.gain_schedule import RatedGainSchedule, SlicedGainSchedule
     from firmware_model.reference.ftc import FTC
     from hil.sim.metrics import estimate_summary
     from hil.sim.runner import run
@@ -85,13 +80,10 @@ def _run(job):
 
     with open(path, "rb") as fh:
         gs = pickle.load(fh)
-    base = make_controller("ftc")  # the committed tuned gains and efficiency gain
-    og = dataclasses.replace(base.observer_gains, d_leak=gs.disturbance_leak)
-    table = SlicedGainSchedule(gs, og.gain_slices)
-    if "GainSchedule" in base.rates:
-        table = RatedGainSchedule(table, *base.rates["GainSchedule"])
-    ctrl = FTC(params=base.params, gains=base.gains, observer_gains=og,
-               efficiency_gains=base.efficiency_gains, gain_table=table, rates=base.rates)
+    base = make_controller("ftc")  # the committed tuned gains
+    # everything else (leak, K_eta, sliced and rated schedule) is wired from the gain set as
+    # for the committed file
+    ctrl = FTC(params=base.params, gains=base.gains, gainset=gs)
     res = run(get_scenario(scenario), ctrl, seed=seed, plant=plant)
     return scenario, seed, {**res.metrics, **estimate_summary(res, ctrl)}
 
@@ -101,7 +93,7 @@ def main(argv=None) -> int:
     ap.add_argument("--design", action="append", default=[])
     ap.add_argument("--q", default=None)
     ap.add_argument("--leak", type=float, default=None)
-    ap.add_argument("--seeds", default="0-4")
+    ap.add_argument("--seeds", default="0-4", type=seed_range)
     ap.add_argument("--scenarios", default="E1,E2,E3,E4")
     ap.add_argument("--plants", default="paper,truth")
     ap.add_argument("--workers", type=int, default=2)
@@ -117,7 +109,7 @@ def main(argv=None) -> int:
         designs = [("committed", {})]
     scenarios = a.scenarios.split(",")
     plants = a.plants.split(",")
-    seeds = parse_seeds(a.seeds)
+    seeds = list(a.seeds)
     rows = []
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(a.workers) as pool:
         for n, (label, over) in enumerate(designs):
@@ -125,14 +117,15 @@ def main(argv=None) -> int:
             path = os.path.join(tmp, f"gains_{n}.pkl")
             with open(path, "wb") as fh:
                 pickle.dump(gs, fh)
-            jobs = [(path, s, k, p) for p in plants for s in scenarios for k in seeds]
-            out = list(pool.map(_run, jobs))
-            for (_, s, _, p), res in zip(jobs[::len(seeds)], (out[i:i + len(seeds)]
-                                         for i in range(0, len(out), len(seeds)))):
-                m = [r for _, _, r in res]
+            groups = [(p, s) for p in plants for s in scenarios]
+            jobs = [(path, s, k, p) for p, s in groups for k in seeds]
+            out = list(pool.map(_run, jobs))  # in the order of jobs: a group's seeds together
+            for g, (p, s) in enumerate(groups):
+                m = [r for _, _, r in out[g * len(seeds):(g + 1) * len(seeds)]]
                 mx = [r["max_pos_err_ss_m"] for r in m]
                 rows.append({
-                    "design": label, "plant": p, "scenario": s, "seeds": a.seeds,
+                    "design": label, "plant": p, "scenario": s,
+                    "seeds": f"{seeds[0]}-{seeds[-1]}",
                     "max_worst_m": max(mx), "max_mean_m": float(np.mean(mx)),
                     "rms_worst_m": max(r["rms_pos_err_ss_m"] for r in m),
                     "est_max_worst_m": max(r.get("max_est_err_ss_m", float("nan")) for r in m),
@@ -141,7 +134,7 @@ def main(argv=None) -> int:
     if a.json:
         print(json.dumps(rows, indent=1))
         return 0
-    print(f"seeds {a.seeds}; ftc with the committed tuned gains")
+    print(f"seeds {seeds[0]}-{seeds[-1]}; ftc with the committed tuned gains")
     print(f"{'plant':>5} {'scen':>4} {'max worst':>9} {'max mean':>8} {'rms worst':>9} "
           f"{'est max':>7} {'slowest [1/s]':>13}  design")
     for r in rows:

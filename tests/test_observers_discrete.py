@@ -101,7 +101,7 @@ def test_the_controllers_integrate_the_leak_the_tables_were_designed_with():
     assert leaky != plain   # the program reads the leak from the gain file
 
 
-def test_the_lateral_disturbance_is_held_until_the_tests_arm():
+def test_the_lateral_disturbance_is_held_until_the_tests_arm(monkeypatch):
     """ObserverGains.hold_lateral_until_armed (docs/synthesis.md §4): d_y stays 0 during the
     start-up transient of E2 and moves once the residual tests are armed; the program holds
     it the same way (its text differs with the hold off)."""
@@ -115,23 +115,19 @@ def test_the_lateral_disturbance_is_held_until_the_tests_arm():
 
     ctrl = make_controller("ftc")
     res = run(get_scenario("E2"), ctrl, seed=0, duration=12.0)
-    d_y = res.trace.estimates["d_hat"][:, 4]
-    armed_at = ctrl.flag_times  # no flags: use the arming time from the controller's log
-    assert not armed_at and ctrl.armed
+    assert not ctrl.flag_times and ctrl.armed  # fault-free: armed, nothing flagged
     t = res.trace.t
     est = res.trace.estimates
+    d_y = est["d_hat"][:, 4]
     moving = np.flatnonzero(d_y != 0.0)
     assert moving.size, "d_y never moved after arming"
     first = moving[0]
     assert t[first] >= ctrl.gains.arm_time  # held through at least the arming time
     assert np.all(d_y[:first] == 0.0) and est["x_hat"][first - 1, 4] != 0.0
     gs = load_gains()
-    og_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
-    import firmware_model.programs.ftc as mod
-    saved = mod.ObserverGains
-    try:
-        mod.ObserverGains = lambda: dataclasses.replace(saved(), hold_lateral_until_armed=False)
-        free_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
-    finally:
-        mod.ObserverGains = saved
-    assert og_text != free_text
+    held_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
+    held = ftc_program.ObserverGains
+    monkeypatch.setattr(ftc_program, "ObserverGains", lambda: dataclasses.replace(
+        held(), hold_lateral_until_armed=False))
+    free_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
+    assert held_text != free_text

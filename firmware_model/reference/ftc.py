@@ -126,6 +126,9 @@ class FTC(Controller):
     #: the parameter set (a missing or stale file raises GainFileError naming the fix), in
     #: ``observer_gains.gain_slices`` slices (``firmware_model.gain_schedule``).
     gain_table: object = None
+    #: The gain file's ``GainSet`` the defaults above are taken from when ``gain_table`` is
+    #: None; None: the committed file (``benchmarks/sweep_h2`` passes re-solved tables).
+    gainset: object = None
     #: Where the efficiency observer's acceleration comes from: "observer" (default) or
     #: "differentiator" (the paper's route; see efficiency.py).
     efficiency_source: str = "observer"
@@ -137,7 +140,8 @@ class FTC(Controller):
     def __post_init__(self):
         super().__post_init__()
         if self.gain_table is None:
-            gainset = load_gains(params=self.params)
+            gainset = self.gainset if self.gainset is not None else \
+                load_gains(params=self.params)
             self.gains_hash = gainset.gains_hash
             k_eta = gainset.constants["K_eta"]
             # the efficiency observer's linear gain W is the synthesised K_eta (MODEL.md §5)
@@ -226,8 +230,7 @@ class FTC(Controller):
         else:
             self._isolate(y, valid)
             try:
-                obs.step(y, valid, u_eff, hold_lateral=(
-                    self.observer_gains.hold_lateral_until_armed and not self.armed))
+                obs.step(y, valid, u_eff, armed=self.armed)
             except (ArithmeticError, ValueError):
                 obs.x[:] = math.nan  # handled below like any numerical breakdown
         if not (np.all(np.isfinite(obs.x)) and np.all(np.isfinite(obs.d))

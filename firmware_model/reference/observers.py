@@ -180,11 +180,11 @@ class ObserverHierarchy:
             v[i] = math.copysign(min(mag, g.bound * abs(e[i])), s)
         return v
 
-    def step(self, y, valid, u_eff, hold_lateral: bool = False) -> None:
+    def step(self, y, valid, u_eff, armed: bool = True) -> None:
         """One period: ``substeps`` Euler steps (default 1) of the continuous observer with the
-        period's measurement held (zero-order hold) and last period's torques; with
-        ``hold_lateral`` the lateral disturbance d_y keeps its value (the FTC holds it until
-        its residual tests arm, ``ObserverGains.hold_lateral_until_armed``).
+        period's measurement held (zero-order hold) and last period's torques; while not
+        ``armed`` (the FTC's residual tests, last period's) the lateral disturbance d_y keeps
+        its value if ``ObserverGains.hold_lateral_until_armed``.
 
         At standstill the friction slope makes the observer's closed loop stiff (|lambda|max
         = 335 1/s for the H2 tables, so h |lambda| = 3.3 at h = 10 ms, beyond explicit Euler's
@@ -228,7 +228,7 @@ class ObserverHierarchy:
                 dd[3 + r] -= g.d_leak[r] * self.d[3 + r]
             self.d = self.d + h * dd
             self.f_w = self.f_w + h * (Lw @ ev)
-        if hold_lateral:
+        if g.hold_lateral_until_armed and not armed:
             self.d[4] = d_y
         self.x[2] = wrap_angle(self.x[2])
 
