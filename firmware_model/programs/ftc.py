@@ -133,8 +133,8 @@ def build(params, gains, target=S7_1200, gainset=None, rates=None):
     zero = p.const(0.0)
     x_init = [y[0], y[1], y[2], zero, zero, zero]
     x_new = [select(started, x_o[i], select(init, x_init[i], xs[i])) for i in range(6)]
-    # the lateral disturbance is held until the tests arm (ObserverHierarchy.step's
-    # hold_lateral; ``armed`` is last scan's, as FTC.armed is when its observer runs)
+    # the lateral disturbance is held until the tests arm (ObserverHierarchy.step with
+    # armed=False; ``armed`` is last scan's, as FTC.armed is when its observer runs)
     run_d = [started, started & armed if og.hold_lateral_until_armed else started, started]
     d_obs = [select(run_d[r], d_o[r], ds[r]) for r in range(3)]
     fw_new = [select(started, fw_o[j], fws[j]) for j in (0, 1)]
