@@ -327,17 +327,14 @@ def _worst_share(vec, got):
     return worst
 
 
-@pytest.mark.parametrize("name", ["pid", "smc", pytest.param("ftc", marks=pytest.mark.xfail(
-    strict=True, reason="open defect (found when the restart fix 717a0b6 met the lateral H2 "
-    "design b13ce07; each passes alone): the anti-windup hold's comparison u/eta > tau_max on "
-    "E3's weak right motor flips under random rounding at cycle 193 (seed 1000101), the "
-    "integral of omega then differs by T rho and tau_L by 0.14 N m at 194, beyond its "
-    "0.157 N m tolerance: the demand sits at the clip, where the hold makes the threshold an "
-    "equilibrium; docs/codegen.md. A strict xfail: it fails as soon as the tolerance holds"))])
+@pytest.mark.parametrize("name", ["pid", "smc", "ftc"])
 def test_other_faithful_evaluations_pass(name):
     """Runs the tolerance was not derived from: random rounding with other seeds, and a
     compiler that keeps every REAL temporary in double precision (x87-like). Measured on
-    400 and 2,000 cycles, the worst of them uses 23 % (ftc) of its tolerance."""
+    400 and 2,000 cycles, the worst of them uses 23 % (ftc) of its tolerance. The graded
+    anti-windup hold is what keeps ftc inside it (docs/codegen.md): with the all-or-nothing
+    hold, random rounding flipped the hold on E3's weak motor at cycle 193 and tau_L went
+    0.14 N m off, beyond its 0.157 N m tolerance; graded, the worst share is 0.18."""
     prog, vec, _ = _recording(name, CYCLES)
     shares = {"float64 temporaries": _worst_share(vec, _evaluation(prog, vec, float))}
     for seed in (101, 202):

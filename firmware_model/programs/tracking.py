@@ -192,27 +192,35 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             tau = divide(u_c, maximum(eta[i], sg.eta_comp_min), -5.0 * lim, 5.0 * lim)
             taus.append(limit(-lim, tau, lim))
             demand.append((u, tau))
-        integrate = None
+        share = None
         if sg.torque_filter > 0.0 or sg.torque_step > 0.0:
             # the torque command's low-pass and rate limit (decision, docs/ftc.md §5); the
             # filter's state is the last command, held while the block is not enabled
             a = T / (sg.torque_filter + T)
             r = sg.torque_step if sg.torque_step > 0.0 else 2.0 * lim
-            limited = []
+            excess = []
             for i in (0, 1):
-                # the law's demand beyond +-tau_max: |u| > lim, or |u / eta| > lim
+                # how far the law's demand lies beyond what is applied: beyond +-tau_max
+                # (|u| - lim, |u / eta| - lim) or beyond the rate limit (|inc| - r)
                 u, tau = demand[i]
-                beyond = (abs(u) > p.const(lim)) | (abs(tau) > p.const(lim))
                 last = p.state(f"tau_cmd_{'LR'[i]}", -lim, lim, doc="last torque command")
                 inc = (taus[i] - last) * p.const(a) if a < 1.0 else taus[i] - last
-                limited.append(beyond | (abs(inc) > p.const(r)))
+                excess.append(maximum(maximum(abs(u) - p.const(lim), abs(tau) - p.const(lim)),
+                                      abs(inc) - p.const(r)))
                 taus[i] = limit(-lim, last + limit(-r, inc, r), lim)
                 last.next(taus[i])
-            integrate = ~(limited[0] | limited[1])
+            beyond = maximum(excess[0], excess[1]).named("demand_excess")
+            # the graded hold (anti-windup, docs/ftc.md §5): the integral takes the share
+            # 1 - min(1, excess / hold_band) of its increment
+            share = (p.const(1.0) - limit(0.0, beyond * p.const(1.0 / sg.hold_band), 1.0)
+                     ).named("integral_share")
+            # the whole increment where nothing limits: a plain 32-bit product keeps about
+            # 15 bits of the increment, which the common case does not need to lose
+            whole = beyond <= p.const(0.0)
         for i in (0, 1):
             taus[i].named(f"tau_{'LR'[i]}")
-            nxt = limit(-sg.int_limit, ints[i] + rho[i] * p.const(T), sg.int_limit)
-            # anti-windup: the integral holds while the clip to +-tau_max or the rate limit
-            # acts (the restart decision, docs/ftc.md §5)
-            ints[i].next(nxt if integrate is None else select(integrate, nxt, ints[i]))
+            step = rho[i] * p.const(T)
+            if share is not None:
+                step = select(whole, step, step * share)
+            ints[i].next(limit(-sg.int_limit, ints[i] + step, sg.int_limit))
     return taus[0], taus[1]

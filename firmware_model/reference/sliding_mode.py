@@ -32,11 +32,18 @@ Decision (smooth torque, docs/ftc.md §5): the torque command passes a first-ord
 with time constant ``torque_filter`` and a rate limit of ``torque_step`` per period, in that
 order, after the clip to +-tau_max; the filter's state is the last command. While the rate
 limit or the clip to +-tau_max acts on either side, the integral holds (anti-windup: the
-command is not what the law asked for; ``limited``). The clip's share is the restart
-decision of docs/ftc.md §5: with the rate limit's share alone, the integral ran into its
-clamp +-int_limit (beta_c int_limit = 1.6 m/s on s) while the demand sat beyond +-tau_max
-in a large transient, and the filtered loop did not come back from that (a +-40 N m limit
-cycle after a restart). Both are off (0) by default here; ``FTCGains`` turns them on; with
+command is not what the law asked for), and the hold is graded: the integral takes the share
+1 - min(1, excess / hold_band) of its increment, where excess is how far the demand lies
+beyond the clip or the rate limit, in N m (``share``; ``limited`` is share < 1). The clip's
+part is the restart decision of docs/ftc.md §5: with the rate limit's part alone, the
+integral ran into its clamp +-int_limit (beta_c int_limit = 1.6 m/s on s) while the demand
+sat beyond +-tau_max in a large transient, and the filtered loop did not come back from that
+(a +-40 N m limit cycle after a restart). The grading is the decision of docs/codegen.md
+(the REAL profile's test-bench tolerance): an all-or-nothing hold at the clip makes the
+threshold an equilibrium when the demand sits at the clip (E3's weak motor), and there a
+rounding of the comparison's operands switched the whole increment T rho; graded, the
+increment is a continuous function of the demand and a rounding moves it by as little.
+Both are off (0) by default here; ``FTCGains`` turns them on; with
 both off the law has only the clamp (the EKF peer's law as it was tuned). Inside the
 boundary layer the law is a PI controller on e with the proportional gain
 Kp = beta_c (eps^-1/2 + eps^1/2) + k_c1 eps^-1/2 + k_c2 eps^1/2 + k_c3 / eps, so the torque's
@@ -110,6 +117,10 @@ class SlidingModeGains:
     #: eta_min = 0.2 (the truth plant's turning resistance read as a motor loss) multiplied
     #: it by 5, beyond the filtered loop's gain margin (3.5).
     eta_comp_min: float = 0.5
+    #: The graded hold's band [N m] (anti-windup, docs/ftc.md §5): the integral takes the
+    #: share 1 - min(1, excess / hold_band) of its increment, where excess is how far the
+    #: demand lies beyond the clip or the rate limit (0 inside both).
+    hold_band: float = 1.0
 
 
 class SlidingModeLaw:
@@ -127,6 +138,7 @@ class SlidingModeLaw:
     def reset(self) -> None:
         self.integral = [0.0, 0.0]
         self.tau = [0.0, 0.0]  # the last command: the torque filter's state
+        self.share = 1.0       # the share of the integral's increment taken last period
         self.limited = False   # the rate limit or the clip acted in the last period
 
     def step(self, x_a, xd_a, xd_dot_a, f_a, d_a, eta_hat) -> tuple[float, float]:
@@ -154,21 +166,24 @@ class SlidingModeLaw:
         em = g.eta_comp_min
         q = (u[0] / max(eta_hat[0], em), u[1] / max(eta_hat[1], em))
         tau = [clip(q[0], -lim, lim), clip(q[1], -lim, lim)]
-        limited = False
+        share = 1.0
         if g.torque_filter > 0.0 or g.torque_step > 0.0:
             a = self.T / (g.torque_filter + self.T)
             r = g.torque_step if g.torque_step > 0.0 else 2.0 * lim
+            excess = 0.0
             for i in (0, 1):
-                # the law's demand beyond +-tau_max (|u| > lim or |u / eta| > lim, as the
-                # program compares: it clips u before the division)
-                limited = limited or abs(u[i]) > lim or abs(q[i]) > lim
+                # how far the law's demand lies beyond what is applied: beyond +-tau_max
+                # (|u| - lim and |LIMIT(u) / eta| - lim, as the program computes it: it
+                # clips u before the division) or beyond the rate limit (|inc| - r)
+                q_c = clip(u[i], -lim, lim) / max(eta_hat[i], em)
                 inc = a * (tau[i] - self.tau[i])
-                limited = limited or abs(inc) > r
+                excess = max(excess, abs(u[i]) - lim, abs(q_c) - lim, abs(inc) - r)
                 tau[i] = clip(self.tau[i] + clip(inc, -r, r), -lim, lim)
+            share = 1.0 - clip(excess / g.hold_band, 0.0, 1.0)
         self.tau = tau
-        self.limited = limited
-        if not limited:
-            for i in (0, 1):
-                self.integral[i] = clip(self.integral[i] + self.T * rho[i], -g.int_limit,
-                                        g.int_limit)
+        self.share = share
+        self.limited = share < 1.0
+        for i in (0, 1):
+            self.integral[i] = clip(self.integral[i] + self.T * rho[i] * share, -g.int_limit,
+                                    g.int_limit)
         return (tau[0], tau[1])
