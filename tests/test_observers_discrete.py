@@ -131,3 +131,32 @@ def test_the_lateral_disturbance_is_held_until_the_tests_arm(monkeypatch):
         held(), hold_lateral_until_armed=False))
     free_text = ftc_program.build(DEFAULT, program_gains("ftc"), gainset=gs).text()
     assert held_text != free_text
+
+
+def test_the_pose_estimate_starts_as_the_running_mean_of_the_first_samples():
+    """ObserverGains.startup_samples (docs/ftc.md §2, "Start-up"): on E2 (0.5 m GNSS noise)
+    the estimate is within 0.3 m of the truth from 1 s on through the start-up transient
+    (without the running mean it is still 1.03 m off on seed 1: the first sample decaying
+    at the H2 design's rate); the program mirrors it (ftc-fixed within 1 cm of ftc)."""
+    import dataclasses
+
+    from firmware_model.controllers import make_controller
+    from hil.sim.runner import run
+    from hil.sim.scenarios import get_scenario
+
+    def start_error(name, samples=None):
+        ctrl = make_controller(name)
+        if samples is not None:
+            ctrl.obs.g = dataclasses.replace(ctrl.obs.g, startup_samples=samples)
+        tr = run(get_scenario("E2"), ctrl, seed=1, duration=3.0).trace
+        e = np.hypot(*(tr.estimates["x_hat"][:, :2] - tr.state[:, :2]).T)
+        return e, tr.estimates["x_hat"][:, :2]
+
+    t = np.arange(301) * 0.01
+    e, xh = start_error("ftc")
+    e_off, _ = start_error("ftc", samples=0)
+    e_fixed, xh_fixed = start_error("ftc-fixed")
+    assert e[t >= 1.0].max() < 0.3
+    assert e_off[t >= 1.0].max() > 0.8           # the defect the start-up fixes
+    assert e_fixed[t >= 1.0].max() < 0.3
+    assert np.abs(xh - xh_fixed).max() < 0.01

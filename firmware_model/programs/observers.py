@@ -23,6 +23,7 @@ import numpy as np
 from firmware_model.fixed.dsl import (
     ProgramBuilder,
     Sig,
+    as_bool_int,
     bound,
     limit,
     maximum,
@@ -180,8 +181,9 @@ def gain_schedule_block(p: ProgramBuilder, gainset, vx: Sig, w: Sig, slices: int
 
 
 def output_error(p: ProgramBuilder, veh, y, valid, x, f_p, f_w, c: Sig, s: Sig):
-    """e_y = y - C x_hat - F f_hat, position part in the body frame; channels that are not
-    valid give 0 (``ObserverHierarchy.output_error``).
+    """(e_y, (e_X, e_Y)): e_y = y - C x_hat - F f_hat, position part in the body frame;
+    channels that are not valid give 0 (``ObserverHierarchy.output_error``); and the position
+    part in the world frame, 0 unless both position channels are valid.
     Equations: MODEL.md §4 (output error), docs/ftc.md §2.
     """
     R = RANGES["e"]
@@ -194,7 +196,9 @@ def output_error(p: ProgramBuilder, veh, y, valid, x, f_p, f_w, c: Sig, s: Sig):
         pred = x[3] * p.const(1.0 / r) + x[5] * p.const(sign * hB / r)
         e.append((y[3 + j] - pred - f_w[j]).clamp(-R[3 + j], R[3 + j]))
     zero = p.const(0.0)
-    return [select(valid[i], e[i], zero) for i in range(5)]
+    both = valid[0] & valid[1]
+    return ([select(valid[i], e[i], zero) for i in range(5)],
+            (select(both, ex, zero), select(both, ey, zero)))
 
 
 def _sliding_term(p: ProgramBuilder, og, T: float, e):
@@ -232,6 +236,25 @@ def _matvec(p: ProgramBuilder, row, ev):
     return acc
 
 
+def _startup_gain(p: ProgramBuilder, og, valid) -> Sig:
+    """The start-up running mean's gain 1 / n of the n-th new GNSS position sample, 0 after
+    ``startup_samples`` and for a sample that is not new (``ObserverHierarchy.startup_gain``;
+    the counter starts at 1: the first valid pose initialises the estimate). A table of
+    1 / n, indexed by the counter: a LOOKUP instead of a division every scan.
+    Equations: docs/ftc.md §2 ("Start-up").
+    """
+    K = og.startup_samples
+    new = valid[0] & valid[1]
+    n = p.state("obs_startup_n", 0.0, K + 1.0, init=1.0, frac=0,
+                doc="new GNSS position samples taken (start-up running mean)")
+    n1 = minimum(n + as_bool_int(new), float(K + 1))
+    n.next(n1)
+    inv = p.table("startup_gain", [1.0 / k if 2 <= k <= K else 0.0 for k in range(K + 2)],
+                  lo=0.0, hi=1.0, doc="the running mean's gain 1 / n (start-up)",
+                  source="firmware_model/reference/observers.py")
+    return select(new, inv[n1], p.const(0.0)).named("startup_gain")
+
+
 def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_w, u_eff,
                    sin_cos_x2=None):
     """One scan of the observer hierarchy. ``x`` (6), ``d`` (rows 3-5), ``f_w`` (2) are this
@@ -255,12 +278,13 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
         fw = list(f_w)
         Lx, Ld, Lw = gains["L_x"], gains["L_d"], gains["L_w"]
         v = None
+        startup = _startup_gain(p, og, valid) if og.startup_samples else None
         for k in range(n):
             if k == 0 and sin_cos_x2 is not None:
                 s, c = sin_cos_x2
             else:
                 s, c = sin_cos(wrap(x[2]) if k else x[2])
-            e = output_error(p, veh, y, valid, x, f_p, fw, c, s)
+            e, e_world = output_error(p, veh, y, valid, x, f_p, fw, c, s)
             if v is None:
                 v = _sliding_term(p, og, T, e)
             ev = [e[i] + v[i] for i in range(5)]
@@ -278,6 +302,12 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
                   x[3] + inc[0],
                   x[4] + inc[1],
                   x[5] + inc[2]]
+            if k == 0 and startup is not None:
+                # the start-up running mean (ObserverHierarchy.startup_gains), in the world
+                # frame: the body-frame output error rotated back
+                xn[0] = xn[0] + e_world[0] * startup
+                xn[1] = xn[1] + e_world[1] * startup
+                xn[2] = xn[2] + e[2] * startup
             lim = (Rx[0], Rx[1], PI + 0.5, Rx[3], Rx[4], Rx[5])
             x = [xn[r].clamp(-lim[r], lim[r]) for r in range(6)]
             d = [(d[r] + _matvec(p, Ld[3 + r], ev) * p.const(h)

@@ -94,6 +94,12 @@ class ObserverGains:
     #: (``firmware_model.gain_schedule``; 1: all of them every scan). The PLC program uses
     #: the same schedule: it saves 15 % of the S7-1200 scan (docs/firmware.md, "Budget").
     gain_slices: int = 5
+    #: Start-up of the pose estimate (docs/ftc.md §2, "Start-up"): for the first
+    #: ``startup_samples`` new GNSS position samples the pose rows (X, Y, theta) take,
+    #: besides the H2 correction, the running mean's gain 1 / n of the n-th sample, so the
+    #: estimate starts as the model-propagated mean of the samples instead of the first
+    #: sample decaying at the H2 design's rate (0.0018 per scan on X^b: 5.5 s). 0: off.
+    startup_samples: int = 100
 
 
 class ObserverHierarchy:
@@ -125,6 +131,10 @@ class ObserverHierarchy:
         self.s_int = np.zeros(5)
         self.e_y = np.zeros(5)
         self.started = False
+        #: new GNSS position samples taken so far, counted to startup_samples + 1
+        self.n_pose = 0
+        #: the position part of the output error in the world frame (0 if not new)
+        self.e_world = (0.0, 0.0)
 
     # -- pieces --------------------------------------------------------------------------
     def predicted_pose(self) -> tuple[float, float, float]:
@@ -148,6 +158,7 @@ class ObserverHierarchy:
         e[0] = c * ex + s * ey
         e[1] = -s * ex + c * ey
         e[2] = wrap_angle(y[2] - th - self.f_p[2])
+        self.e_world = (ex, ey) if valid[0] and valid[1] else (0.0, 0.0)
         for j in (0, 1):
             C = self.Cw[j]
             e[3 + j] = y[3 + j] - (C[3] * x[3] + C[5] * x[5]) - self.f_w[j]
@@ -179,6 +190,16 @@ class ObserverHierarchy:
             # single 5-sigma noise sample (MODEL.md §7)
             v[i] = math.copysign(min(mag, g.bound * abs(e[i])), s)
         return v
+
+    def startup_gain(self, valid) -> float:
+        """The running mean's gain 1 / n of the n-th new GNSS position sample during the
+        first ``startup_samples`` (``ObserverGains.startup_samples``), 0 after and for a
+        sample that is not new; the pose rows (X, Y and heading) take it."""
+        if not (valid[0] and valid[1]):
+            return 0.0
+        if self.n_pose <= self.g.startup_samples:
+            self.n_pose += 1
+        return 1.0 / self.n_pose if self.n_pose <= self.g.startup_samples else 0.0
 
     def step(self, y, valid, u_eff, armed: bool = True) -> None:
         """One period: ``substeps`` Euler steps (default 1) of the continuous observer with the
@@ -216,6 +237,12 @@ class ObserverHierarchy:
             inc[0] += c * dx[0] - s_ * dx[1]
             inc[1] += s_ * dx[0] + c * dx[1]
             inc[2:6] += dx[2:6]
+            if k == 0 and g.startup_samples:
+                a = self.startup_gain(valid)
+                ex_w, ey_w = self.e_world
+                inc[0] += a * ex_w
+                inc[1] += a * ey_w
+                inc[2] += a * e[2]
             if g.implicit_friction:
                 D = friction_stiffness(veh, x[3], x[5])
                 for r in range(3):
@@ -237,6 +264,7 @@ class ObserverHierarchy:
         if not self.started:
             self.x = np.array([y[0], y[1], y[2], 0.0, 0.0, 0.0])
             self.started = True
+            self.n_pose = 1
             self.e_y = np.zeros(5)
             return
         self.step(y, valid, u_eff)
