@@ -114,6 +114,9 @@ class FTCGains(TrackingGains):
     #: position with the heading, or both wheels), the desired speed and yaw rate decay to 0
     #: with this time constant.
     stop_time: float = 1.0
+    #: Feed the observer's turning moment (-c_hat s / I, ``observers.turning_shape``) forward
+    #: into the sliding-mode law's disturbance on the omega row (docs/ftc.md §3).
+    turn_feedforward: bool = True
 
 
 @dataclass
@@ -252,12 +255,16 @@ class FTC(Controller):
             # what eta_hat now explains leaves d_hat, so the prediction is not counted twice
             obs.d[3] -= self.eff.transfer[0]
             obs.d[5] -= self.eff.transfer[1]
+        d_law = obs.d
+        if self.gains.turn_feedforward and obs.g.turn_rate > 0.0:
+            d_law = obs.d.copy()
+            d_law[5] += obs.turning_accel()
         if self.mode == MODE_STOP:
             # the rated reference and kinematic stages do not run: their outputs are not
             # read in the stop (the program's blocks run on, unread; the flags are latched)
-            u = self._stop(x, obs.d)
+            u = self._stop(x, d_law)
         else:
-            u = self.track.step(x, obs.d, self.eta, ref.x, ref.y,
+            u = self.track.step(x, d_law, self.eta, ref.x, ref.y,
                                 run_ref=self._runs("RefDifferentiator"),
                                 run_kin=self._runs("KinematicLaw"),
                                 run_heading=self._runs("RefHeading"),
@@ -406,4 +413,5 @@ class FTC(Controller):
             "omega_d": self.track.cmd[1],
             "ref_diff": np.array(self.track.ref_rates),
             "omega_r_hat": self.track.ref[4],
+            "c_turn": obs.c_turn,
         }

@@ -57,10 +57,28 @@ from firmware_model.lpv import friction_stiffness, nominal_rhs
 from firmware_model.params import Params
 from firmware_model.reference.sliding_mode import dual_power
 
-__all__ = ["ObserverGains", "ObserverHierarchy", "D_ROWS"]
+__all__ = ["ObserverGains", "ObserverHierarchy", "D_ROWS", "turning_shape"]
 
 #: State rows on which the disturbance estimate acts (v_x', v_y', omega').
 D_ROWS = (3, 4, 5)
+
+
+def turning_shape(veh, g, vx: float, w: float) -> tuple[float, float]:
+    """The turning-resistance moment's shape s(v_x, omega) and its slope ds/domega.
+
+    Wong (*Theory of Ground Vehicles*, steering of tracked vehicles) gives the turning moment
+    mu_t(R) W L/4 with Kitano and Kuma's fit mu_t = mu_max / (0.925 + 0.15 R/B); with
+    R = |v| / |omega| that is M = c s, c = mu_max W L/4 and
+    s = B omega / (0.925 B |omega| + 0.15 |v_x| + B w_eps) (w_eps regularises the sign at
+    standstill). "tanh": s = tanh(omega / w_eps), a plain smooth sign."""
+    if g.turn_shape == "tanh":
+        t = math.tanh(w / g.turn_w_eps)
+        return t, (1.0 - t * t) / g.turn_w_eps
+    B = veh.B
+    den = 0.925 * B * abs(w) + 0.15 * abs(vx) + B * g.turn_w_eps
+    s = B * w / den
+    ds = B * (0.15 * abs(vx) + B * g.turn_w_eps) / (den * den)
+    return s, ds
 
 
 @dataclass(frozen=True)
@@ -94,6 +112,20 @@ class ObserverGains:
     #: (``firmware_model.gain_schedule``; 1: all of them every scan). The PLC program uses
     #: the same schedule: it saves 15 % of the S7-1200 scan (docs/firmware.md, "Budget").
     gain_slices: int = 5
+    #: Turning resistance (docs/synthesis.md §4, "a structured turning moment"): the omega
+    #: row's prediction gets -c_hat s(v_x, omega) / I, s the Kitano-Kuma/Wong shape of the
+    #: turning-resistance coefficient against the turning radius (``turning_shape``), c_hat
+    #: [N m] an estimated coefficient that starts at the paper model's 0 and moves what
+    #: d_hat_omega holds along s into itself (a normalised gradient of rate ``turn_rate``
+    #: [1/s]), projected onto [0, ``turn_max``]. ``turn_rate`` 0: the paper's observer.
+    turn_rate: float = 0.0
+    turn_max: float = 900.0
+    #: The shape's regularisation [1/s]: s = B omega / (0.925 B |omega| + 0.15 |v_x| + B w_eps).
+    turn_w_eps: float = 0.05
+    #: The normalisation s0 of the gradient: the rate is turn_rate s^2 / (s^2 + s0^2).
+    turn_s0: float = 0.1
+    #: Shape: "kitano" (the radius-dependent fit Wong gives) or "tanh" (tanh(omega / w_eps)).
+    turn_shape: str = "kitano"
 
 
 class ObserverHierarchy:
@@ -125,6 +157,7 @@ class ObserverHierarchy:
         self.s_int = np.zeros(5)
         self.e_y = np.zeros(5)
         self.started = False
+        self.c_turn = 0.0
 
     # -- pieces --------------------------------------------------------------------------
     def predicted_pose(self) -> tuple[float, float, float]:
@@ -212,12 +245,18 @@ class ObserverHierarchy:
             x = self.x
             c, s_ = math.cos(x[2]), math.sin(x[2])
             f = nominal_rhs(veh, x, u_eff) + self.d
+            turn = g.turn_rate > 0.0
+            if turn:
+                s_t, ds_t = turning_shape(veh, g, x[3], x[5])
+                f[5] -= self.c_turn * s_t / veh.I
             inc = h * f
             inc[0] += c * dx[0] - s_ * dx[1]
             inc[1] += s_ * dx[0] + c * dx[1]
             inc[2:6] += dx[2:6]
             if g.implicit_friction:
-                D = friction_stiffness(veh, x[3], x[5])
+                D = list(friction_stiffness(veh, x[3], x[5]))
+                if turn:
+                    D[2] += self.c_turn * ds_t / veh.I
                 for r in range(3):
                     # inc / (1 + h D), written as the program forms it (inc - g inc)
                     g_r = h * D[r] / (1.0 + h * D[r])
@@ -228,9 +267,30 @@ class ObserverHierarchy:
                 dd[3 + r] -= g.d_leak[r] * self.d[3 + r]
             self.d = self.d + h * dd
             self.f_w = self.f_w + h * (Lw @ ev)
+            if turn:
+                self._learn_turn(h, s_t)
         if g.hold_lateral_until_armed and not armed:
             self.d[4] = d_y
         self.x[2] = wrap_angle(self.x[2])
+
+    def _learn_turn(self, h: float, s_t: float) -> None:
+        """c_hat takes what d_hat_omega holds along s: the residual moment -I d_hat_omega / s,
+        at the normalised rate turn_rate s^2 / (s^2 + s0^2); what c_hat now explains leaves
+        d_hat_omega (the prediction is unchanged by the transfer, as for eta_hat)."""
+        g = self.g
+        I = self.veh.I
+        dc = h * g.turn_rate * s_t * (-I * self.d[5]) / (s_t * s_t + g.turn_s0 * g.turn_s0)
+        c = min(g.turn_max, max(0.0, self.c_turn + dc))
+        self.d[5] += (c - self.c_turn) * s_t / I
+        self.c_turn = c
+
+    def turning_accel(self) -> float:
+        """-c_hat s(v_x_hat, omega_hat) / I [rad/s^2], the structured part of the omega row's
+        disturbance (0 with ``turn_rate`` 0)."""
+        if self.g.turn_rate <= 0.0:
+            return 0.0
+        s_t, _ = turning_shape(self.veh, self.g, self.x[3], self.x[5])
+        return -self.c_turn * s_t / self.veh.I
 
     def update(self, y, valid, u_eff) -> None:
         """One period; the first call starts the estimate at the first pose."""
