@@ -75,9 +75,10 @@ def turning_shape(veh, g, vx: float, w: float) -> tuple[float, float]:
         t = math.tanh(w / g.turn_w_eps)
         return t, (1.0 - t * t) / g.turn_w_eps
     B = veh.B
-    den = 0.925 * B * abs(w) + 0.15 * abs(vx) + B * g.turn_w_eps
+    a = g.turn_k_radius * abs(vx) + B * g.turn_w_eps
+    den = 0.925 * B * abs(w) + a
     s = B * w / den
-    ds = B * (0.15 * abs(vx) + B * g.turn_w_eps) / (den * den)
+    ds = B * a / (den * den)
     return s, ds
 
 
@@ -124,6 +125,8 @@ class ObserverGains:
     turn_w_eps: float = 0.05
     #: The normalisation s0 of the gradient: the rate is turn_rate s^2 / (s^2 + s0^2).
     turn_s0: float = 0.1
+    #: The shape's radius coefficient (Kitano-Kuma: 0.15 per B of turning radius).
+    turn_k_radius: float = 0.15
     #: Shape: "kitano" (the radius-dependent fit Wong gives) or "tanh" (tanh(omega / w_eps)).
     turn_shape: str = "kitano"
 
