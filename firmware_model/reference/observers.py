@@ -70,7 +70,11 @@ def turning_shape(veh, g, vx: float, w: float) -> tuple[float, float]:
     mu_t(R) W L/4 with Kitano and Kuma's fit mu_t = mu_max / (0.925 + 0.15 R/B); with
     R = |v| / |omega| that is M = c s, c = mu_max W L/4 and
     s = B omega / (0.925 B |omega| + 0.15 |v_x| + B w_eps) (w_eps regularises the sign at
-    standstill). "tanh": s = tanh(omega / w_eps), a plain smooth sign."""
+    standstill). "tanh": s = tanh(omega / w_eps), a plain smooth sign. The moment is not in
+    the paper's model (MODEL.md §2-3, whose only yaw moment besides the friction is the
+    side-slip torque tau_s); it is the observer's structured part of the omega row's
+    disturbance (MODEL.md §4; docs/model.md §10, the truth plant's turning resistance;
+    docs/synthesis.md §4, "a structured turning moment", tried and off by default)."""
     if g.turn_shape == "tanh":
         t = math.tanh(w / g.turn_w_eps)
         return t, (1.0 - t * t) / g.turn_w_eps
@@ -279,7 +283,8 @@ class ObserverHierarchy:
     def _learn_turn(self, h: float, s_t: float) -> None:
         """c_hat takes what d_hat_omega holds along s: the residual moment -I d_hat_omega / s,
         at the normalised rate turn_rate s^2 / (s^2 + s0^2); what c_hat now explains leaves
-        d_hat_omega (the prediction is unchanged by the transfer, as for eta_hat)."""
+        d_hat_omega (the prediction is unchanged by the transfer, as eta_hat's transfer in
+        ``reference.ftc`` leaves it; MODEL.md §5, docs/ftc.md §3)."""
         g = self.g
         I = self.veh.I
         dc = h * g.turn_rate * s_t * (-I * self.d[5]) / (s_t * s_t + g.turn_s0 * g.turn_s0)
