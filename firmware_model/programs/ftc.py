@@ -3,9 +3,9 @@
 Mirrors ``firmware_model.reference.ftc.FTC.step`` block by block, in the same order (one
 FUNCTION_BLOCK each in the generated ST):
 
-``InputLatch`` -> ``FaultIsolation`` -> ``GainSchedule`` -> ``ObserverHierarchy`` ->
-``EfficiencyObserver`` -> ``RefDifferentiator`` -> ``KinematicLaw`` -> ``ControlledStop`` ->
-``SlidingModeLaw`` -> ``Arming``.
+``InputLatch`` -> ``FaultIsolation`` -> ``GainSchedule`` -> ``TurningMoment`` ->
+``ObserverHierarchy`` -> ``EfficiencyObserver`` -> ``RefDifferentiator`` -> ``KinematicLaw``
+-> ``ControlledStop`` -> ``SlidingModeLaw`` -> ``Arming``.
 
 The estimator states (x_hat, d_hat, f_p, f_w), the last torque, eta_hat and the flags are
 program-level states (the top-level FB holds them and passes them to the blocks), because
@@ -26,7 +26,12 @@ from firmware_model.fixed.mathlib import hypot
 from firmware_model.fixed.targets import S7_1200
 from firmware_model.programs.efficiency import efficiency_block
 from firmware_model.programs.fdi import fdi_block
-from firmware_model.programs.observers import RANGES, gain_schedule_block, observer_block
+from firmware_model.programs.observers import (
+    RANGES,
+    gain_schedule_block,
+    observer_block,
+    turning_moment_block,
+)
 from firmware_model.programs.process_image import declare_inputs, latch
 from firmware_model.programs.tracking import kinematic_block, reference_block, sliding_mode_block
 from firmware_model.reference.efficiency import EfficiencyGains
@@ -125,18 +130,28 @@ def build(params, gains, target=S7_1200, gainset=None, rates=None):
         [select(started, y[3 + j], p.const(0.0)) for j in (0, 1)]
     valid, fp, flags, sc_x2, u_eff_f = fdi_block(p, params, gains, y_run, new, xs, fps, fws,
                                                  armed, started, faulty, arm_u, u_eff)
+    turn = og.turn_rate > 0.0
     with p.enabled(started):
         sched = gain_schedule_block(p, gainset, xs[3], xs[5], og.gain_slices,
                                     **rate("GainSchedule"))
-        x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, ds, fp, fws,
-                                        u_eff, sin_cos_x2=sc_x2)
+        d_in = list(ds)
+        turn_io = None
+        if turn:
+            # the turning moment's slow block (FTC.step: before the observer's step); its
+            # transfer applies on its slot only, its m and slope hold in between
+            d_adj, turn_m, turn_slope, tm = turning_moment_block(
+                p, params, og, xs[3], xs[5], ds[2], **rate("TurningMoment"))
+            d_in[2] = select(p.ran(tm), d_adj, ds[2]) if tm.rated else d_adj
+            turn_io = (turn_m, turn_slope)
+        x_o, d_o, fw_o = observer_block(p, params, og, sched, y_run, valid, xs, d_in, fp, fws,
+                                        u_eff, sin_cos_x2=sc_x2, turn=turn_io)
     zero = p.const(0.0)
     x_init = [y[0], y[1], y[2], zero, zero, zero]
     x_new = [select(started, x_o[i], select(init, x_init[i], xs[i])) for i in range(6)]
     # the lateral disturbance is held until the tests arm (ObserverHierarchy.step with
     # armed=False; ``armed`` is last scan's, as FTC.armed is when its observer runs)
     run_d = [started, started & armed if og.hold_lateral_until_armed else started, started]
-    d_obs = [select(run_d[r], d_o[r], ds[r]) for r in range(3)]
+    d_obs = [select(run_d[r], d_o[r], d_in[r]) for r in range(3)]
     fw_new = [select(started, fw_o[j], fws[j]) for j in (0, 1)]
 
     # the sides whose efficiency estimate is held (FTC._eta_hold): all while a low-passed
@@ -195,7 +210,10 @@ def build(params, gains, target=S7_1200, gainset=None, rates=None):
             dw = select(stop, -(dec[1] * p.const(1.0 / T)), dw_k)
             cmd[0].next(v_d)
             cmd[1].next(w_d)
-        tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_new[2]),
+        # the observer's turning moment fed forward into the law's omega-row disturbance
+        # (FTCGains.turn_feedforward; FTC.step's d_law)
+        d_law_w = d_new[2] + turn_m if turn and gains.turn_feedforward else d_new[2]
+        tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_law_w),
                                           eta_new, v_d, w_d, dv, dw)
         with p.block("Arming", doc="the residual tests are armed once the vehicle has "
                      "tracked calmly for arm_time", source="firmware_model/reference/ftc.py",

@@ -37,7 +37,8 @@ def friction(p: ProgramBuilder, veh, vx: Sig, vy: Sig, w: Sig):
     return sum_gv, diff_gv, g_vy
 
 
-def implicit_reductions(p: ProgramBuilder, veh, vx: Sig, w: Sig, h: float):
+def implicit_reductions(p: ProgramBuilder, veh, vx: Sig, w: Sig, h: float,
+                        omega_extra: Sig | None = None):
     """g = h D / (1 + h D) = 1 - 1 / (1 + h D) for the v_x, v_y, omega rows, with
     D = ``lpv.friction_stiffness`` (the observer's linearly implicit friction step: the
     increment becomes inc - g inc). 1 / d_S is the same node as in ``friction`` (shared when
@@ -47,6 +48,8 @@ def implicit_reductions(p: ProgramBuilder, veh, vx: Sig, w: Sig, h: float):
     each, so inc x factor truncated the velocity increment to 15 bits of its range every scan
     (measured: eta_hat 0.95 / 0.64 on E3 against 1.0 / 0.6). g is about 3e-4 while the
     vehicle moves, so the same truncation in g x inc is 3e-4 of that.
+    ``omega_extra``: h times a further stiffness of the omega row (the turning moment's
+    slope h c_hat ds/domega / I, ``observers.turning_moment_block``), added to its h D.
     Equations: MODEL.md §7, docs/ftc.md §2.
     """
     hB, eps, F0 = veh.half_B, veh.eps_friction, veh.rolling_force
@@ -59,9 +62,11 @@ def implicit_reductions(p: ProgramBuilder, veh, vx: Sig, w: Sig, h: float):
     ieR = iR * p.const(eps)
     slope_h = (iL * ieL + iR * ieR) * p.const(h * F0)          # h (phi'_L + phi'_R)
     one = p.const(1.0)
-    k = (slope_h * p.const(1.0 / veh.M),
+    k = [slope_h * p.const(1.0 / veh.M),
          (iL + iR) * p.const(h * F0 / veh.M),
-         slope_h * p.const(hB * hB / veh.I))
+         slope_h * p.const(hB * hB / veh.I)]
+    if omega_extra is not None:
+        k[2] = k[2] + omega_extra
     return [divide(ki, one + ki, 0.0, 1.0) for ki in k]
 
 

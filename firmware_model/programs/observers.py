@@ -25,6 +25,7 @@ from firmware_model.fixed.dsl import (
     Sig,
     as_bool_int,
     bound,
+    divide,
     limit,
     maximum,
     minimum,
@@ -37,7 +38,8 @@ from firmware_model.fixed.mathlib import PI, sin_cos, wrap
 from firmware_model.gain_schedule import TABLES, entry_peak, schedule_slices, scheduled_entries
 from firmware_model.programs.model import implicit_reductions, nominal_rhs
 
-__all__ = ["gain_schedule_block", "observer_block", "output_error", "RANGES"]
+__all__ = ["gain_schedule_block", "observer_block", "output_error", "turning_moment_block",
+           "RANGES"]
 
 SRC = "firmware_model/reference/observers.py"
 
@@ -255,12 +257,56 @@ def _startup_gain(p: ProgramBuilder, og, valid) -> Sig:
     return select(new, inv[n1], p.const(0.0)).named("startup_gain")
 
 
+def turning_moment_block(p: ProgramBuilder, params, og, vx: Sig, w: Sig, d_w: Sig,
+                         period: int = 1, phase: int = 0):
+    """The turning moment's slow block (``ObserverHierarchy.turning_moment``): at the
+    estimate (v_x, omega) the Kitano-Kuma shape s = B omega / (0.925 B |omega| + k_R |v_x|
+    + B w_eps) and its slope ds/domega = B a / den^2 (``turning_shape``), the learning step
+    c_hat += h k s (-I d_hat_omega) / (s^2 + s0^2) (h = period T), projected onto
+    [0, turn_max], and its transfer out of d_hat_omega. Returns (d_hat_omega after the
+    transfer, m = -c_hat s / I, h_obs c_hat ds / I with h_obs the observer's step, block);
+    m and the slope term are held between runs (``ir`` module docstring, "Rates"); the
+    caller takes the adjusted d_hat_omega on the scans the block runs only.
+    Equations: docs/synthesis.md §4 ("a structured turning moment"), docs/firmware.md.
+    """
+    veh = params.vehicle
+    T = params.timing.controller_period
+    h = T * period
+    h_obs = T / og.substeps
+    B, I = veh.B, veh.I
+    s_max = 1.0 / 0.925
+    with p.block("TurningMoment", doc="structured turning-resistance moment: the "
+                 "Kitano-Kuma shape, its coefficient c_hat learned from d_hat_omega",
+                 source=SRC + " (ObserverHierarchy.turning_moment, turning_shape)",
+                 equations="docs/synthesis.md §4 (a structured turning moment)",
+                 period=period, phase=phase) as blk:
+        c = p.state("turn_c", 0.0, og.turn_max, doc="turning-resistance coefficient [N m]")
+        a = abs(vx) * p.const(og.turn_k_radius) + p.const(B * og.turn_w_eps)
+        den = abs(w) * p.const(0.925 * B) + a
+        s = divide(w * p.const(B), den, -s_max, s_max).named("turn_shape")
+        ds = divide(a * p.const(B), den * den, 0.0, 1.01 / og.turn_w_eps).named("turn_slope")
+        # the normalised gradient: |s| / (s^2 + s0^2) <= 1 / (2 s0)
+        q_max = 1.01 * RANGES["d"][2] / (2.0 * og.turn_s0)
+        q = divide(s * d_w, s * s + p.const(og.turn_s0 * og.turn_s0), -q_max, q_max)
+        c_new = limit(0.0, c + q * p.const(-h * og.turn_rate * I), og.turn_max)
+        c.next(c_new)
+        d_adj = (d_w + (c_new - c) * s * p.const(1.0 / I)).clamp(-RANGES["d"][2],
+                                                                  RANGES["d"][2])
+        m = -((c_new * s) * p.const(1.0 / I))
+        slope = (c_new * ds) * p.const(h_obs / I)
+        m.named("turn_m")
+        slope.named("turn_slope_h")
+    return d_adj, m, slope, blk
+
+
 def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_w, u_eff,
-                   sin_cos_x2=None):
+                   sin_cos_x2=None, turn=None):
     """One scan of the observer hierarchy. ``x`` (6), ``d`` (rows 3-5), ``f_w`` (2) are this
     scan's values at the start; returns (x+, d+, f_w+). ``sin_cos_x2``: (sin, cos) of x[2]
     computed by an earlier block (the fault isolation needs them too), used for the first
-    step instead of computing them again.
+    step instead of computing them again. ``turn``: (m, h_obs c_hat ds / I), the
+    TurningMoment block's held outputs: m joins the omega row's prediction, the slope term
+    its implicit friction stiffness (``ObserverHierarchy.step``).
     Equations: MODEL.md §4 (observer hierarchy), §7, docs/ftc.md §2.
     """
     veh = params.vehicle
@@ -292,9 +338,12 @@ def observer_block(p: ProgramBuilder, params, og, gains, y, valid, x, d, f_p, f_
                   for r in range(6)]
             f = nominal_rhs(p, veh, x, u_eff, c, s)
             dd = [f[3 + r] + d[r] for r in range(3)]
+            if turn is not None:
+                dd[2] = dd[2] + turn[0]
             inc = [dd[r] * p.const(h) + dx[3 + r] for r in range(3)]
             if og.implicit_friction:
-                g = implicit_reductions(p, veh, x[3], x[5], h)
+                g = implicit_reductions(p, veh, x[3], x[5], h,
+                                        omega_extra=None if turn is None else turn[1])
                 inc = [inc[r] - inc[r] * g[r] for r in range(3)]
             xn = [x[0] + f[0] * p.const(h) + c * dx[0] - s * dx[1],
                   x[1] + f[1] * p.const(h) + s * dx[0] + c * dx[1],

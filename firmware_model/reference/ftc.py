@@ -56,12 +56,14 @@ def pose_observable(faulty) -> bool:
 #: The multi-rate schedule (docs/firmware.md, "The multi-rate program"): block -> (period in
 #: controller periods, phase). Five slots of a 50 ms frame: the outer loop's stages one after
 #: the other (reference point, its heading, the kinematic law, its command's derivative), the
-#: efficiency observer beside the heading, the gain schedule last; the input latch, the fault
+#: efficiency observer beside the heading, the turning moment beside the command's
+#: derivative (the scan with the most slack), the gain schedule last; the input latch, the fault
 #: isolation, the observer, the controlled stop, the sliding-mode law and the arming run
 #: every period. The PLC program (``programs.ftc``) declares the same rates on its blocks, so
 #: this controller and the program mirror one another block for block, slot for slot.
 RATES = {"RefDifferentiator": (5, 0), "RefHeading": (5, 1), "EfficiencyObserver": (5, 1),
-         "KinematicLaw": (5, 2), "CommandDifferentiator": (5, 3), "GainSchedule": (5, 4)}
+         "KinematicLaw": (5, 2), "CommandDifferentiator": (5, 3), "TurningMoment": (5, 3),
+         "GainSchedule": (5, 4)}
 
 
 @dataclass(frozen=True)
@@ -232,6 +234,9 @@ class FTC(Controller):
             obs.update(y, valid, u_eff)
         else:
             self._isolate(y, valid)
+            if obs.g.turn_rate > 0.0 and self._runs("TurningMoment"):
+                # the turning moment's slow block, before the observer reads its outputs
+                obs.turning_moment(self._rate("TurningMoment")[0] * self.period)
             try:
                 obs.step(y, valid, u_eff, armed=self.armed)
             except (ArithmeticError, ValueError):

@@ -128,8 +128,11 @@ class ObserverGains:
     #: turning-resistance coefficient against the turning radius (``turning_shape``), c_hat
     #: [N m] an estimated coefficient that starts at the paper model's 0 and moves what
     #: d_hat_omega holds along s into itself (a normalised gradient of rate ``turn_rate``
-    #: [1/s]), projected onto [0, ``turn_max``]. ``turn_rate`` 0: the paper's observer.
-    turn_rate: float = 0.0
+    #: [1/s]), projected onto [0, ``turn_max``]. The shape, the learning step and the
+    #: transfer run in a slow block (``turning_moment``, the FTC's "TurningMoment" slot of
+    #: ``reference.ftc.RATES``); the observer reads its held outputs every scan.
+    #: ``turn_rate`` 0: the paper's observer.
+    turn_rate: float = 0.5
     turn_max: float = 900.0
     #: The shape's regularisation [1/s]: s = B omega / (0.925 B |omega| + 0.15 |v_x| + B w_eps).
     turn_w_eps: float = 0.05
@@ -175,6 +178,10 @@ class ObserverHierarchy:
         #: the position part of the output error in the world frame (0 if not new)
         self.e_world = (0.0, 0.0)
         self.c_turn = 0.0
+        #: the TurningMoment block's held outputs (``turning_moment``): -c_hat s / I
+        #: [rad/s^2] and c_hat ds/domega / I [1/s], both at the estimate of its last run
+        self.turn_m = 0.0
+        self.turn_slope = 0.0
 
     # -- pieces --------------------------------------------------------------------------
     def predicted_pose(self) -> tuple[float, float, float]:
@@ -275,8 +282,7 @@ class ObserverHierarchy:
             f = nominal_rhs(veh, x, u_eff) + self.d
             turn = g.turn_rate > 0.0
             if turn:
-                s_t, ds_t = turning_shape(veh, g, x[3], x[5])
-                f[5] -= self.c_turn * s_t / veh.I
+                f[5] += self.turn_m  # the TurningMoment block's held -c_hat s / I
             inc = h * f
             inc[0] += c * dx[0] - s_ * dx[1]
             inc[1] += s_ * dx[0] + c * dx[1]
@@ -290,7 +296,7 @@ class ObserverHierarchy:
             if g.implicit_friction:
                 D = list(friction_stiffness(veh, x[3], x[5]))
                 if turn:
-                    D[2] += self.c_turn * ds_t / veh.I
+                    D[2] += self.turn_slope  # held c_hat ds/domega / I
                 for r in range(3):
                     # inc / (1 + h D), written as the program forms it (inc - g inc)
                     g_r = h * D[r] / (1.0 + h * D[r])
@@ -301,31 +307,34 @@ class ObserverHierarchy:
                 dd[3 + r] -= g.d_leak[r] * self.d[3 + r]
             self.d = self.d + h * dd
             self.f_w = self.f_w + h * (Lw @ ev)
-            if turn:
-                self._learn_turn(h, s_t)
         if g.hold_lateral_until_armed and not armed:
             self.d[4] = d_y
         self.x[2] = wrap_angle(self.x[2])
 
-    def _learn_turn(self, h: float, s_t: float) -> None:
-        """c_hat takes what d_hat_omega holds along s: the residual moment -I d_hat_omega / s,
-        at the normalised rate turn_rate s^2 / (s^2 + s0^2); what c_hat now explains leaves
-        d_hat_omega (the prediction is unchanged by the transfer, as eta_hat's transfer in
-        ``reference.ftc`` leaves it; MODEL.md §5, docs/ftc.md §3)."""
+    def turning_moment(self, h: float) -> None:
+        """The TurningMoment block, run every ``h`` [s] (its slot of ``reference.ftc.RATES``,
+        before the observer's step; docs/firmware.md, "The turning moment's rate"): the shape
+        s and its slope at the current estimate, the learning step of c_hat and its transfer
+        out of d_hat_omega, and the held outputs the observer and the law read until its
+        next run. c_hat takes what d_hat_omega holds along s, the residual moment
+        -I d_hat_omega / s, at the normalised rate turn_rate s^2 / (s^2 + s0^2), one step of
+        h; what c_hat now explains leaves d_hat_omega, so the prediction -c_hat s / I +
+        d_hat_omega is unchanged by the transfer (as eta_hat's transfer in ``reference.ftc``
+        leaves it; MODEL.md §5, docs/ftc.md §3)."""
         g = self.g
         I = self.veh.I
+        s_t, ds_t = turning_shape(self.veh, g, self.x[3], self.x[5])
         dc = h * g.turn_rate * s_t * (-I * self.d[5]) / (s_t * s_t + g.turn_s0 * g.turn_s0)
         c = min(g.turn_max, max(0.0, self.c_turn + dc))
         self.d[5] += (c - self.c_turn) * s_t / I
         self.c_turn = c
+        self.turn_m = -c * s_t / I
+        self.turn_slope = c * ds_t / I
 
     def turning_accel(self) -> float:
-        """-c_hat s(v_x_hat, omega_hat) / I [rad/s^2], the structured part of the omega row's
-        disturbance (0 with ``turn_rate`` 0)."""
-        if self.g.turn_rate <= 0.0:
-            return 0.0
-        s_t, _ = turning_shape(self.veh, self.g, self.x[3], self.x[5])
-        return -self.c_turn * s_t / self.veh.I
+        """-c_hat s / I [rad/s^2], the structured part of the omega row's disturbance as the
+        TurningMoment block last published it (0 with ``turn_rate`` 0)."""
+        return self.turn_m if self.g.turn_rate > 0.0 else 0.0
 
     def update(self, y, valid, u_eff) -> None:
         """One period; the first call starts the estimate at the first pose."""
