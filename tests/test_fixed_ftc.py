@@ -19,9 +19,10 @@ from hil.cli import main
 from hil.sim.runner import run
 from hil.sim.scenarios import get_scenario
 
-BLOCKS = ["InputLatch", "FaultIsolation", "GainSchedule", "ObserverHierarchy",
-          "EfficiencyObserver", "RefDifferentiator", "RefHeading", "KinematicLaw",
-          "CommandDifferentiator", "ControlledStop", "SlidingModeLaw", "Arming"]
+BLOCKS = ["InputLatch", "FaultIsolation", "GainSchedule", "TurningMoment",
+          "ObserverHierarchy", "EfficiencyObserver", "RefDifferentiator", "RefHeading",
+          "KinematicLaw", "CommandDifferentiator", "ControlledStop", "SlidingModeLaw",
+          "Arming"]
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,11 @@
 """The observer's structured turning moment (issue 19; docs/synthesis.md §4, "a structured
-turning moment", tried; off by default: ``ObserverGains.turn_rate`` 0).
+turning moment"; on by default: ``ObserverGains.turn_rate`` 0.5, in the slow TurningMoment
+block of ``reference.ftc.RATES``).
 
-The shape against Wong's closed form, its slope, and the coefficient's convergence on a steady
-truth circle, which fails without the term (c_hat stays 0 and d_hat_omega carries the moment).
-About 5 s on one core.
+The shape against Wong's closed form, its slope, the slow block's held outputs, the
+coefficient's convergence on a steady truth circle, which fails without the term (c_hat stays
+0 and d_hat_omega carries the moment), and the fixed-point program's mirror of it. About 10 s
+on one core.
 """
 
 import dataclasses
@@ -14,7 +16,7 @@ import pytest
 
 from firmware_model.controllers import make_controller
 from firmware_model.params import DEFAULT
-from firmware_model.reference.ftc import FTC
+from firmware_model.reference.ftc import FTC, RATES
 from firmware_model.reference.observers import ObserverGains, turning_shape
 from hil.sim.runner import run
 from hil.sim.scenarios import SCENARIOS
@@ -23,10 +25,69 @@ from hil.sim.truth import TRUTH, truth_forces
 VEH = DEFAULT.vehicle
 
 
-def test_the_term_is_off_by_default():
-    assert ObserverGains().turn_rate == 0.0
+def test_the_term_is_on_by_default_in_a_slow_slot():
+    assert ObserverGains().turn_rate == 0.5
+    assert RATES["TurningMoment"] == (5, 3)
     ctrl = make_controller("ftc")
-    assert ctrl.obs.turning_accel() == 0.0
+    assert ctrl.gains.turn_feedforward
+    assert ctrl.obs.turning_accel() == 0.0   # c_hat starts at the paper model's 0
+
+
+def test_the_slow_block_runs_in_its_slot_and_holds_between():
+    """On the truth circle the TurningMoment block's outputs change only on the scans of its
+    slot (k - 1 = 3 mod 5) and hold in between; c_hat moves only there."""
+    ctrl = make_controller("ftc")
+    runs = []
+    inner = ctrl.obs.turning_moment
+
+    def spy(h):
+        runs.append((ctrl.k, h))
+        inner(h)
+
+    ctrl.obs.turning_moment = spy
+    seen = []
+    step = ctrl.step
+
+    def rec(meas, ref):
+        u = step(meas, ref)
+        seen.append((ctrl.k, ctrl.obs.turn_m, ctrl.obs.c_turn))
+        return u
+
+    ctrl.step = rec
+    run(SCENARIOS["E1"], ctrl, seed=0, plant="truth", duration=10.0)
+    assert runs and all((k - 1) % 5 == 3 and h == pytest.approx(0.05) for k, h in runs)
+    changed = [k for (k, m, c), (_, m0, c0) in zip(seen[1:], seen) if m != m0 or c != c0]
+    assert changed and all((k - 1) % 5 == 3 for k in changed)
+    assert seen[-1][2] > 100.0   # c_hat [N m] is learning
+
+
+def test_the_program_mirrors_the_slow_block():
+    """The ideal-mode program (float64, exact constants) fed the float controller's own inputs
+    on 20 s of the truth circle, where c_hat grows to about 380 N m: the torques agree to
+    0.5 N m (measured 0.04), so the program's TurningMoment block, its holds and the law's
+    feed-forward are the reference's."""
+    from firmware_model.fixed.targets import S7_1200_REAL
+    from firmware_model.programs import ftc as ftc_program
+    from firmware_model.programs.controller import FixedPointController
+    from firmware_model.programs.registry import program_gains
+
+    ref = make_controller("ftc")
+    prog = FixedPointController(params=DEFAULT, gains=program_gains("ftc"),
+                                target=S7_1200_REAL, mode="ideal", factory=ftc_program.build)
+    step = ref.step
+    worst = [0.0]
+
+    def tee(meas, r):
+        u = step(meas, r)
+        v = prog.step(meas, r)
+        worst[0] = max(worst[0], abs(u[0] - v[0]), abs(u[1] - v[1]))
+        return u
+
+    ref.step = tee
+    prog.reset()
+    run(SCENARIOS["E1"], ref, seed=0, plant="truth", duration=20.0)
+    assert ref.obs.c_turn > 200.0
+    assert worst[0] < 0.5, worst[0]
 
 
 @pytest.mark.parametrize("v, w", [(1.0, 0.1), (0.7, 0.22), (2.0, -0.05), (0.3, 0.8)])
