@@ -1,7 +1,7 @@
 """The observer's structured turning moment (issue 19; docs/synthesis.md §4, "a structured
 turning moment"): ``ftc`` with observer and FTC gain overrides against E1-E4 on both plants.
 
-    python -m benchmarks.turning_moment [--obs turn_rate=0.5,turn_shape=tanh] \\
+    python -m benchmarks.turning_moment [--obs turn_rate=0,turn_shape=tanh] \\
         [--ftc turn_feedforward=0] [--plants paper,truth] [--scenarios E1,E2,E3,E4] \\
         [--seeds 0-4] [--out rows.jsonl]
 
@@ -9,9 +9,9 @@ Per run (one JSON line): the steady-window max and RMS position error, the posit
 error (max |x_hat - x| from 10 s and over the steady window), the sensor channels flagged,
 the mean and max |delta tau| per scan (``hil.sim.metrics.torque_rate``, without fault onsets)
 and the final turning-moment coefficient c_hat; then per plant and scenario the worst seed.
-``--obs`` overrides ``ObserverGains`` fields (turn_rate 0 is the observer without the term),
-``--ftc`` ``FTCGains`` fields over the committed tuned gains. One process (the machine is
-shared); a run of E4 takes about 7 s.
+``--obs`` overrides ``ObserverGains`` fields (the term is on by default; turn_rate 0 is the
+observer without it), ``--ftc`` ``FTCGains`` fields over the committed tuned gains. One
+process (the machine is shared); a run of E4 takes about 7 s.
 """
 
 from __future__ import annotations
