@@ -290,9 +290,14 @@ def turning_moment_block(p: ProgramBuilder, params, og, vx: Sig, w: Sig, d_w: Si
         q = divide(s * d_w, s * s + p.const(og.turn_s0 * og.turn_s0), -q_max, q_max)
         c_new = limit(0.0, c + q * p.const(-h * og.turn_rate * I), og.turn_max)
         c.next(c_new)
-        d_adj = (d_w + (c_new - c) * s * p.const(1.0 / I)).clamp(-RANGES["d"][2],
-                                                                  RANGES["d"][2])
+        # the transfer as the difference of the moment with the old and the new c_hat, both
+        # formed alike: m + d_hat_omega is then unchanged by a run in integers too. Formed as
+        # (c_new - c) s / I, its products truncate toward zero while m's do not cancel them,
+        # and the lost part fed back into c_hat (measured: 125 N m against the float's 21 on
+        # paper E3 seed 0)
+        m_old = -((c * s) * p.const(1.0 / I))
         m = -((c_new * s) * p.const(1.0 / I))
+        d_adj = (d_w + (m_old - m)).clamp(-RANGES["d"][2], RANGES["d"][2])
         slope = (c_new * ds) * p.const(h_obs / I)
         m.named("turn_m")
         slope.named("turn_slope_h")
