@@ -269,6 +269,9 @@ def turning_moment_block(p: ProgramBuilder, params, og, vx: Sig, w: Sig, d_w: Si
     caller takes the adjusted d_hat_omega on the scans the block runs only.
     Equations: docs/synthesis.md §4 ("a structured turning moment"), docs/firmware.md.
     """
+    if og.turn_shape != "kitano":
+        raise ValueError(f"turning_moment_block: the program has the 'kitano' shape only, "
+                         f"got turn_shape={og.turn_shape!r}")
     veh = params.vehicle
     T = params.timing.controller_period
     h = T * period
