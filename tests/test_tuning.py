@@ -69,9 +69,9 @@ def test_save_tuned_merges_and_records_command(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["g.json"]  # no temporary file left
 
 
-#: The controllers whose committed gains come from the fair procedure (docs/experiments.md §8).
-#: ftc still carries its E1-only tuning: its fair re-tune broke the smooth-torque target (§8.5).
-FAIRLY_TUNED = ("pid", "smc", "ekf")
+#: The controllers whose committed gains come from the fair procedure (docs/experiments.md §8):
+#: all four (ftc since issue 19's fourth stop, on its final design, §8.6).
+FAIRLY_TUNED = ("pid", "smc", "ekf", "ftc")
 
 
 def test_committed_tuned_gains_are_fair_used_and_reproducible_by_command():
