@@ -5,7 +5,6 @@ float reference ``ftc`` has the same rate structure as the PLC program."""
 
 from __future__ import annotations
 
-import functools
 import random
 import sys
 from pathlib import Path
@@ -14,6 +13,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
+from support.program_tee import torque_gap  # noqa: E402,I001
 from test_codegen_interpreter import _Pair, _rows  # noqa: E402,I001
 
 from firmware_model.fixed.backends.numpy import BatchedProgram, NumpyProgram  # noqa: E402
@@ -227,45 +227,13 @@ def test_ftc_blocks_carry_the_reference_rates():
                                                                    abs=1e-4)
 
 
-def _tee(rated_program: bool, seconds: float = 6.0, seed: int = 0):
-    """The float ``ftc`` drives E1; the ideal-mode program gets the same measurements and
-    references every period; the largest torque difference [N m]."""
-    from firmware_model.controllers import make_controller
-    from firmware_model.fixed.targets import S7_1200_REAL
-    from firmware_model.params import DEFAULT
-    from firmware_model.programs import ftc as ftc_program
-    from firmware_model.programs.controller import FixedPointController
-    from firmware_model.programs.registry import program_gains
-    from hil.sim.runner import run
-    from hil.sim.scenarios import get_scenario
-
-    ref = make_controller("ftc")
-    factory = ftc_program.build if rated_program else functools.partial(ftc_program.build,
-                                                                         rates={})
-    prog = FixedPointController(params=DEFAULT, gains=program_gains("ftc"),
-                                target=S7_1200_REAL, mode="ideal", factory=factory)
-    step = ref.step
-    worst = [0.0]
-
-    def tee(meas, r):
-        u = step(meas, r)
-        v = prog.step(meas, r)
-        worst[0] = max(worst[0], abs(u[0] - v[0]), abs(u[1] - v[1]))
-        return u
-
-    ref.step = tee
-    prog.reset()
-    run(get_scenario("E1"), ref, seed=seed, duration=seconds)
-    return worst[0]
-
-
 def test_the_float_reference_and_the_program_run_the_same_schedule():
     """Block for block, slot for slot: the ideal-mode program (float64, exact constants) fed
     the float controller's own inputs computes its torques to within its approximations
     (polynomials to 2e-7; measured 0.094 N m over 6 s of E1, where the single-rate program
     and reference of main differed by 0.19 N m); the single-rate program against the same
     multi-rate reference is 48 N m off (so the check can fail)."""
-    same = _tee(rated_program=True)
-    other = _tee(rated_program=False)
+    same, _ = torque_gap(rated_program=True)
+    other, _ = torque_gap(rated_program=False)
     assert same < 0.5, same
     assert other > 10.0, (same, other)

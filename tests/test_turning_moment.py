@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from support.program_tee import torque_gap
 
 from firmware_model.controllers import make_controller
 from firmware_model.params import DEFAULT
@@ -66,28 +67,9 @@ def test_the_program_mirrors_the_slow_block():
     on 20 s of the truth circle, where c_hat grows to about 380 N m: the torques agree to
     0.5 N m (measured 0.04), so the program's TurningMoment block, its holds and the law's
     feed-forward are the reference's."""
-    from firmware_model.fixed.targets import S7_1200_REAL
-    from firmware_model.programs import ftc as ftc_program
-    from firmware_model.programs.controller import FixedPointController
-    from firmware_model.programs.registry import program_gains
-
-    ref = make_controller("ftc")
-    prog = FixedPointController(params=DEFAULT, gains=program_gains("ftc"),
-                                target=S7_1200_REAL, mode="ideal", factory=ftc_program.build)
-    step = ref.step
-    worst = [0.0]
-
-    def tee(meas, r):
-        u = step(meas, r)
-        v = prog.step(meas, r)
-        worst[0] = max(worst[0], abs(u[0] - v[0]), abs(u[1] - v[1]))
-        return u
-
-    ref.step = tee
-    prog.reset()
-    run(SCENARIOS["E1"], ref, seed=0, plant="truth", duration=20.0)
+    worst, ref = torque_gap(seconds=20.0, plant="truth")
     assert ref.obs.c_turn > 200.0
-    assert worst[0] < 0.5, worst[0]
+    assert worst < 0.5, worst
 
 
 @pytest.mark.parametrize("v, w", [(1.0, 0.1), (0.7, 0.22), (2.0, -0.05), (0.3, 0.8)])

@@ -1,1 +1,2 @@
-"""Test helpers shared by several test files (the hypothesis strategies)."""
+"""Test helpers shared by several test files (the hypothesis strategies; the float-against-
+program torque tee)."""
