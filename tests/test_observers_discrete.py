@@ -150,12 +150,11 @@ def test_the_pose_estimate_starts_as_the_running_mean_of_the_first_samples():
             ctrl.obs.g = dataclasses.replace(ctrl.obs.g, startup_samples=samples)
         tr = run(get_scenario("E2"), ctrl, seed=1, duration=3.0).trace
         e = np.hypot(*(tr.estimates["x_hat"][:, :2] - tr.state[:, :2]).T)
-        return e, tr.estimates["x_hat"][:, :2]
+        return tr.t, e, tr.estimates["x_hat"][:, :2]
 
-    t = np.arange(301) * 0.01
-    e, xh = start_error("ftc")
-    e_off, _ = start_error("ftc", samples=0)
-    e_fixed, xh_fixed = start_error("ftc-fixed")
+    t, e, xh = start_error("ftc")
+    _, e_off, _ = start_error("ftc", samples=0)
+    _, e_fixed, xh_fixed = start_error("ftc-fixed")
     assert e[t >= 1.0].max() < 0.3
     assert e_off[t >= 1.0].max() > 0.8           # the defect the start-up fixes
     assert e_fixed[t >= 1.0].max() < 0.3

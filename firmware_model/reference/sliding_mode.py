@@ -139,7 +139,12 @@ class SlidingModeLaw:
         self.integral = [0.0, 0.0]
         self.tau = [0.0, 0.0]  # the last command: the torque filter's state
         self.share = 1.0       # the share of the integral's increment taken last period
-        self.limited = False   # the rate limit or the clip acted in the last period
+
+    @property
+    def limited(self) -> bool:
+        """Did the rate limit or the clip act in the last period (the graded hold took less
+        than the whole increment)?"""
+        return self.share < 1.0
 
     def step(self, x_a, xd_a, xd_dot_a, f_a, d_a, eta_hat) -> tuple[float, float]:
         """One period. All arguments are pairs over (v_x, omega):
@@ -182,7 +187,6 @@ class SlidingModeLaw:
             share = 1.0 - clip(excess / g.hold_band, 0.0, 1.0)
         self.tau = tau
         self.share = share
-        self.limited = share < 1.0
         for i in (0, 1):
             self.integral[i] = clip(self.integral[i] + self.T * rho[i] * share, -g.int_limit,
                                     g.int_limit)
