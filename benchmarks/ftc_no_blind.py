@@ -17,6 +17,7 @@ import numpy as np
 
 from firmware_model.controllers import make_controller
 from firmware_model.interface import CHANNELS
+from hil.sim.metrics import position_error
 from hil.sim.runner import run
 from hil.sim.scenarios import SCENARIOS
 
@@ -34,7 +35,7 @@ def measure(ctrl_name: str, plant: str, scenario: str, seed: int) -> dict:
     r = run(SCENARIOS[scenario], c, seed=seed, plant=plant)
     tr, est = r.trace, r.trace.estimates
     xh = est["x_hat"] if "x_hat" in est else np.stack([est[f"x_hat_{i}"] for i in range(6)], 1)
-    e = np.hypot(xh[:, 0] - tr.state[:, 0], xh[:, 1] - tr.state[:, 1])
+    e = position_error(xh, tr.state)  # the estimate against the true position
     if hasattr(c, "exe"):
         st = int(c.exe.O[c._outputs["STATUS"]])
         flags = [ch for i, ch in enumerate(CHANNELS) if st >> (i + 2) & 1]

@@ -51,7 +51,7 @@ def make(obs: dict, ftc: dict):
 
 
 def measure(obs: dict, ftc: dict, plant: str, scenario: str, seed: int) -> dict:
-    from hil.sim.metrics import fault_onsets, torque_rate
+    from hil.sim.metrics import fault_onsets, position_error, torque_rate
     from hil.sim.runner import run
     from hil.sim.scenarios import get_scenario
 
@@ -60,7 +60,7 @@ def measure(obs: dict, ftc: dict, plant: str, scenario: str, seed: int) -> dict:
     r = run(sc, c, seed=seed, plant=plant)
     tr, est = r.trace, r.trace.estimates
     xh = est["x_hat"]
-    e = np.hypot(xh[:, 0] - tr.state[:, 0], xh[:, 1] - tr.state[:, 1])
+    e = position_error(xh, tr.state)  # the estimate against the true position
     lo, hi = r.metrics["window_s"]
     rate = torque_rate(tr.t, tr.tau_cmd, fault_onsets(sc.faults_for("ftc")))
     return {"plant": plant, "sc": scenario, "seed": seed,

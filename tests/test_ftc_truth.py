@@ -12,6 +12,7 @@ from firmware_model.controllers import make_controller
 from firmware_model.programs.registry import make_fixed_controller
 from firmware_model.reference.ftc import MODE_DEGRADED, MODE_NORMAL, MODE_STOP, pose_observable
 from hil.sim.faults import FaultSchedule, SensorFault
+from hil.sim.metrics import position_error
 from hil.sim.runner import run
 from hil.sim.scenarios import SCENARIOS
 
@@ -22,7 +23,7 @@ def _est_error(res, t_from):
     tr = res.trace
     E = tr.estimates
     xh = E["x_hat"] if "x_hat" in E else np.stack([E[f"x_hat_{i}"] for i in range(6)], 1)
-    e = np.hypot(xh[:, 0] - tr.state[:, 0], xh[:, 1] - tr.state[:, 1])
+    e = position_error(xh, tr.state)  # the estimate against the true position
     return float(e[tr.t >= t_from].max())
 
 
