@@ -56,6 +56,26 @@ def test_truth_e3_motor_loss_at_the_torque_limit_is_not_a_sensor_fault():
     assert ctrl.saturations() == []
 
 
+@pytest.mark.parametrize("plant", [
+    "paper",
+    pytest.param("truth", marks=pytest.mark.xfail(strict=True, reason=(
+        "open defect, docs/ftc.md §3 'On the truth plant': the design model's rolling "
+        "resistance is 5x the truth plant's, d_hat's v_x row holds +2.3 m/s^2 on a healthy "
+        "circle, and the efficiency reading takes that as a motor stronger than nominal: "
+        "eta_hat stays at its upper bound 1"))),
+])
+def test_e3_efficiency_estimate_finds_the_weak_motor(plant):
+    """E3's right motor is at 60 % from t = 0: after 40 s eta_hat_R is within 0.1 of 0.6
+    and eta_hat_L within 0.1 of 1. Met on the design plant; on the truth plant eta_hat_R stays
+    at 1 (the lead's measurement: `python -m benchmarks.ftc_no_blind --controller ftc
+    --plants truth --scenarios E3`, field eta_end), so the loss is carried by d_hat and the
+    sliding-mode integral instead. Strict: the test reports it when a fix lands."""
+    ctrl = make_controller("ftc")
+    res = run(SCENARIOS["E3"], ctrl, seed=0, plant=plant, duration=40.0)
+    eta = np.asarray(res.trace.estimates["eta_hat"])[-1]
+    assert abs(eta[1] - 0.6) < 0.1 and abs(eta[0] - 1.0) < 0.1, eta
+
+
 def test_pose_observability_rule():
     ok = [False] * 5
     assert pose_observable(ok)
