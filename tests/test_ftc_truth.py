@@ -173,3 +173,52 @@ def test_stuck_encoder_is_flagged_when_the_torque_moves(name):
     ctrl.step = probed
     run(sc, ctrl, seed=0, duration=23.0)
     assert 20.5 < times["omega_l"] < 22.0, times.get("omega_l")
+
+
+def test_stall_guard_limits_the_inner_brake_at_the_limit():
+    """The stall guard (docs/ftc.md §5): below 0.8 v_d with the right demand at +tau_max, the
+    left demand brakes by at most stall_brake, and the lift counts in the graded hold; above
+    0.8 v_d, or without the guard, the law brakes as it asks."""
+    from firmware_model.params import DEFAULT
+    from firmware_model.reference.sliding_mode import SlidingModeGains, SlidingModeLaw
+    veh = DEFAULT.vehicle
+    T = DEFAULT.timing.controller_period
+    on = SlidingModeGains(torque_filter=0.03, torque_step=8.0, stall_brake=5.0)
+    off = SlidingModeGains(torque_filter=0.03, torque_step=8.0, stall_brake=0.0)
+
+    def demand(g, v_hat, v_d=1.0):
+        law = SlidingModeLaw(veh, g, T)
+        law.tau = [-20.0, 40.0]  # the filter's state: already braking left, right at the limit
+        # a large yaw-rate demand: the law asks for +tau_max right and a hard brake left
+        tau = law.step((v_hat, 0.1), (v_d, 1.5), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (1.0, 1.0))
+        return tau, law.share
+
+    (tl_off, tr_off), _ = demand(off, 0.3)
+    assert tr_off == pytest.approx(veh.tau_max) and tl_off < -20.0
+    (tl_on, tr_on), share = demand(on, 0.3)
+    assert tr_on == pytest.approx(veh.tau_max)
+    assert tl_on > tl_off and tl_on <= -5.0 + 1e-9  # rate-limited from -20 toward -5
+    assert share == 0.0                             # the lift is far beyond the hold band
+    (tl_fast, _), _ = demand(on, 0.9)               # 0.9 > 0.8 v_d: no guard
+    assert tl_fast == pytest.approx(tl_off)
+    (tl_rev, _), _ = demand(on, -0.3, v_d=-1.0)     # reversing: no guard
+    assert tl_rev < -20.0
+
+
+@pytest.mark.parametrize("name", ["ftc", "ftc-fixed"])
+def test_stall_guard_keeps_truth_e4_out_of_the_stall(name):
+    """Truth E4 seed 0 to 65 s (the tight left loop of 52-55.5 s and the peak after it):
+    without the guard the vehicle stalls in the loop and ends 4.3 m behind at 62 s; with it,
+    float and program stay within 1.5 m (1.33 m over the whole run, docs/ftc.md §5)."""
+    def max_err(ctrl):
+        res = run(SCENARIOS["E4"], ctrl, seed=0, plant="truth", duration=65.0)
+        tr = res.trace
+        e = position_error(tr.ref[:, :2], tr.state)
+        return float(e[tr.t >= 30.0].max())
+
+    ctrl = make_controller("ftc") if name == "ftc" else make_fixed_controller("ftc", backend="c")
+    with_guard = max_err(ctrl)
+    assert with_guard < 1.5
+    if name == "ftc":
+        without = max_err(make_controller("ftc", gains={"stall_brake": 0.0}))
+        assert without > 3.0

@@ -192,6 +192,20 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             tau = divide(u_c, maximum(eta[i], sg.eta_comp_min), -5.0 * lim, 5.0 * lim)
             taus.append(limit(-lim, tau, lim))
             demand.append((u, tau))
+        lifts = [None, None]
+        if sg.stall_brake > 0.0:
+            # the stall guard (decision, ``sliding_mode``; docs/ftc.md §5): below stall_ratio
+            # x v_d (v_d > 0), with one side's demand at +tau_max, the other side brakes by
+            # at most stall_brake; how far it lifts the demand counts in the graded hold
+            slow = ((v_d > p.const(0.0)) & (x_hat[3] < v_d * p.const(sg.stall_ratio))
+                    ).named("stall_slow")
+            guarded = []
+            for i in (0, 1):
+                lifted = maximum(taus[i], -sg.stall_brake)
+                g_i = select(slow & (taus[1 - i] >= p.const(lim)), lifted, taus[i])
+                lifts[i] = g_i - taus[i]
+                guarded.append(g_i)
+            taus = guarded
         share = None
         if sg.torque_filter > 0.0 or sg.torque_step > 0.0:
             # the torque command's low-pass and rate limit (decision, docs/ftc.md §5); the
@@ -205,8 +219,9 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
                 u, tau = demand[i]
                 last = p.state(f"tau_cmd_{'LR'[i]}", -lim, lim, doc="last torque command")
                 inc = (taus[i] - last) * p.const(a) if a < 1.0 else taus[i] - last
-                excess.append(maximum(maximum(abs(u) - p.const(lim), abs(tau) - p.const(lim)),
-                                      abs(inc) - p.const(r)))
+                ex = maximum(maximum(abs(u) - p.const(lim), abs(tau) - p.const(lim)),
+                             abs(inc) - p.const(r))
+                excess.append(ex if lifts[i] is None else maximum(ex, lifts[i]))
                 taus[i] = limit(-lim, last + limit(-r, inc, r), lim)
                 last.next(taus[i])
             beyond = maximum(excess[0], excess[1]).named("demand_excess")

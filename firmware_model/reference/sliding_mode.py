@@ -43,6 +43,14 @@ sat beyond +-tau_max in a large transient, and the filtered loop did not come ba
 threshold an equilibrium when the demand sits at the clip (E3's weak motor), and there a
 rounding of the comparison's operands switched the whole increment T rho; graded, the
 increment is a continuous function of the demand and a rounding moves it by as little.
+Decision (the stall guard, docs/ftc.md §5, "The stall guard"; issue 19's truth E4): while
+the vehicle is slower than ``stall_ratio`` times the desired speed (v_d > 0) and one side's
+demand is at +tau_max, the other side's demand may not brake beyond -``stall_brake``. On a
+tight turn with a weak outer motor the law otherwise brakes the inner track to make the yaw
+rate, the forward force falls below the rolling resistance, the radius shrinks as the vehicle
+slows, the turning resistance grows with it, and the vehicle stalls in the turn (truth E4:
+0.19 m/s, docs/experiments.md §9.1). The guard acts on the demand, before the filter and the
+rate limit, and how far it lifts the demand counts as excess in the graded hold.
 Both are off (0) by default here; ``FTCGains`` turns them on; with
 both off the law has only the clamp (the EKF peer's law as it was tuned). Inside the
 boundary layer the law is a PI controller on e with the proportional gain
@@ -121,6 +129,10 @@ class SlidingModeGains:
     #: share 1 - min(1, excess / hold_band) of its increment, where excess is how far the
     #: demand lies beyond the clip or the rate limit (0 inside both).
     hold_band: float = 1.0
+    #: The stall guard (module docstring): below stall_ratio x v_d, with one side's demand at
+    #: +tau_max, the other side's demand is at least -stall_brake [N m] (0: no guard).
+    stall_ratio: float = 0.8
+    stall_brake: float = 0.0
 
 
 class SlidingModeLaw:
@@ -171,6 +183,12 @@ class SlidingModeLaw:
         em = g.eta_comp_min
         q = (u[0] / max(eta_hat[0], em), u[1] / max(eta_hat[1], em))
         tau = [clip(q[0], -lim, lim), clip(q[1], -lim, lim)]
+        lift = [0.0, 0.0]  # how far the stall guard lifts each side's demand
+        if g.stall_brake > 0.0 and xd_a[0] > 0.0 and x_a[0] < g.stall_ratio * xd_a[0]:
+            for i in (0, 1):
+                if tau[1 - i] >= lim and tau[i] < -g.stall_brake:
+                    lift[i] = -g.stall_brake - tau[i]
+                    tau[i] = -g.stall_brake
         share = 1.0
         if g.torque_filter > 0.0 or g.torque_step > 0.0:
             a = self.T / (g.torque_filter + self.T)
@@ -182,7 +200,7 @@ class SlidingModeLaw:
                 # clips u before the division) or beyond the rate limit (|inc| - r)
                 q_c = clip(u[i], -lim, lim) / max(eta_hat[i], em)
                 inc = a * (tau[i] - self.tau[i])
-                excess = max(excess, abs(u[i]) - lim, abs(q_c) - lim, abs(inc) - r)
+                excess = max(excess, abs(u[i]) - lim, abs(q_c) - lim, abs(inc) - r, lift[i])
                 tau[i] = clip(self.tau[i] + clip(inc, -r, r), -lim, lim)
             share = 1.0 - clip(excess / g.hold_band, 0.0, 1.0)
         self.tau = tau
