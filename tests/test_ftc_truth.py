@@ -176,9 +176,10 @@ def test_stuck_encoder_is_flagged_when_the_torque_moves(name):
 
 
 def test_stall_guard_limits_the_inner_brake_at_the_limit():
-    """The stall guard (docs/ftc.md §5): below 0.8 v_d with the right demand at +tau_max, the
-    left demand brakes by at most stall_brake, and the lift counts in the graded hold; above
-    0.8 v_d, or without the guard, the law brakes as it asks."""
+    """The stall guard (docs/ftc.md §5): below 0.8 v_d with the right |command|, low-passed,
+    at the limit, the left demand brakes by at most stall_brake, and the lift counts in the
+    graded hold; above 0.8 v_d, reversing, for a command that has only just reached the
+    limit, or without the guard, the law brakes as it asks."""
     from firmware_model.params import DEFAULT
     from firmware_model.reference.sliding_mode import SlidingModeGains, SlidingModeLaw
     veh = DEFAULT.vehicle
@@ -186,9 +187,10 @@ def test_stall_guard_limits_the_inner_brake_at_the_limit():
     on = SlidingModeGains(torque_filter=0.03, torque_step=8.0, stall_brake=5.0)
     off = SlidingModeGains(torque_filter=0.03, torque_step=8.0, stall_brake=0.0)
 
-    def demand(g, v_hat, v_d=1.0):
+    def demand(g, v_hat, v_d=1.0, right_f=40.0):
         law = SlidingModeLaw(veh, g, T)
         law.tau = [-20.0, 40.0]  # the filter's state: already braking left, right at the limit
+        law.tau_f = [20.0, right_f]  # |commands| low-passed: right at the limit for a while
         # a large yaw-rate demand: the law asks for +tau_max right and a hard brake left
         tau = law.step((v_hat, 0.1), (v_d, 1.5), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), (1.0, 1.0))
         return tau, law.share
@@ -203,6 +205,19 @@ def test_stall_guard_limits_the_inner_brake_at_the_limit():
     assert tl_fast == pytest.approx(tl_off)
     (tl_rev, _), _ = demand(on, -0.3, v_d=-1.0)     # reversing: no guard
     assert tl_rev < -20.0
+    (tl_new, _), _ = demand(on, 0.3, right_f=30.0)  # right only just at the limit: no guard
+    assert tl_new == pytest.approx(tl_off)
+
+
+def test_stall_guard_filter_is_the_arming_filter():
+    """The program's stall guard reads the Arming block's low-passed |torque| (programs/ftc.py);
+    the float law keeps its own: the same filter of the same commands, so the two are equal
+    to the last bit on a run that reaches the limit (truth E4's start, at full torque)."""
+    ctrl = make_controller("ftc")
+    run(SCENARIOS["E4"], ctrl, seed=0, plant="truth", duration=3.0)
+    assert ctrl.gains.stall_filter == ctrl.gains.arm_torque_filter
+    assert ctrl.track.law.tau_f == list(ctrl._u_f)
+    assert max(ctrl._u_f) > 30.0
 
 
 @pytest.mark.parametrize("name", ["ftc", "ftc-fixed"])

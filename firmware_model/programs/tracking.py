@@ -146,9 +146,13 @@ def _layered(p: ProgramBuilder, e: Sig, eps: float) -> Sig:
     return divide(e, r, -10.0, 10.0) + e * r
 
 
-def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d, w_d, dv, dw):
+def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d, w_d, dv, dw,
+                       cmd_f=None):
     """The adaptive sliding-mode inner law on (v_x, omega) (``SlidingModeLaw.step``).
 
+    ``cmd_f``: the last scan's |torque command| per side, low-passed with the stall guard's
+    ``stall_filter`` (``SlidingModeLaw.tau_f``), when the caller already keeps it (the ftc
+    program's Arming block does, with arm_torque_filter); otherwise the block keeps its own.
     Returns (tau_L, tau_R).
     Equations: MODEL.md §5 (adaptive sliding-mode law), docs/ftc.md §5.
     """
@@ -193,16 +197,24 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             taus.append(limit(-lim, tau, lim))
             demand.append((u, tau))
         lifts = [None, None]
+        stall_f = None
         if sg.stall_brake > 0.0:
             # the stall guard (decision, ``sliding_mode``; docs/ftc.md §5): below stall_ratio
-            # x v_d (v_d > 0), with one side's demand at +tau_max, the other side brakes by
-            # at most stall_brake; how far it lifts the demand counts in the graded hold
+            # x v_d (v_d > 0), with one side's command, low-passed, at stall_level x tau_max
+            # or above, the other side brakes by at most stall_brake; how far it lifts the
+            # demand counts in the graded hold
+            if cmd_f is None:
+                stall_f = [p.state(f"stall_tau_f_{'LR'[i]}", 0.0, lim,
+                                   doc="|torque command| low-passed for the stall guard")
+                           for i in (0, 1)]
+                cmd_f = stall_f
             slow = ((v_d > p.const(0.0)) & (x_hat[3] < v_d * p.const(sg.stall_ratio))
                     ).named("stall_slow")
             guarded = []
             for i in (0, 1):
                 lifted = maximum(taus[i], -sg.stall_brake)
-                g_i = select(slow & (taus[1 - i] >= p.const(lim)), lifted, taus[i])
+                hot = cmd_f[1 - i] >= p.const(sg.stall_level * lim)
+                g_i = select(slow & hot, lifted, taus[i])
                 lifts[i] = g_i - taus[i]
                 guarded.append(g_i)
             taus = guarded
@@ -232,6 +244,11 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             # the whole increment where nothing limits: a plain 32-bit product keeps about
             # 15 bits of the increment, which the common case does not need to lose
             whole = beyond <= p.const(0.0)
+        if stall_f is not None:
+            a_s = T / (sg.stall_filter + T)
+            for i in (0, 1):
+                stall_f[i].next(limit(0.0, stall_f[i] + (abs(taus[i]) - stall_f[i])
+                                      * p.const(a_s), lim))
         for i in (0, 1):
             taus[i].named(f"tau_{'LR'[i]}")
             step = rho[i] * p.const(T)

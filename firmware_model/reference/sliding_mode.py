@@ -45,7 +45,9 @@ rounding of the comparison's operands switched the whole increment T rho; graded
 increment is a continuous function of the demand and a rounding moves it by as little.
 Decision (the stall guard, docs/ftc.md §5, "The stall guard"; issue 19's truth E4): while
 the vehicle is slower than ``stall_ratio`` times the desired speed (v_d > 0) and one side's
-demand is at +tau_max, the other side's demand may not brake beyond -``stall_brake``. On a
+|command|, low-passed with ``stall_filter``, is at ``stall_level`` x tau_max or above (the motor
+has been at its limit for about a second, not for one noisy scan), the other side's demand may
+not brake beyond -``stall_brake``. On a
 tight turn with a weak outer motor the law otherwise brakes the inner track to make the yaw
 rate, the forward force falls below the rolling resistance, the radius shrinks as the vehicle
 slows, the turning resistance grows with it, and the vehicle stalls in the turn (truth E4:
@@ -129,10 +131,13 @@ class SlidingModeGains:
     #: share 1 - min(1, excess / hold_band) of its increment, where excess is how far the
     #: demand lies beyond the clip or the rate limit (0 inside both).
     hold_band: float = 1.0
-    #: The stall guard (module docstring): below stall_ratio x v_d, with one side's demand at
-    #: +tau_max, the other side's demand is at least -stall_brake [N m] (0: no guard).
+    #: The stall guard (module docstring): below stall_ratio x v_d, with one side's |command|,
+    #: low-passed with stall_filter [s], at stall_level x tau_max or above, the other side's
+    #: demand is at least -stall_brake [N m] (0: no guard).
     stall_ratio: float = 0.8
     stall_brake: float = 0.0
+    stall_filter: float = 0.2
+    stall_level: float = 0.98
 
 
 class SlidingModeLaw:
@@ -151,6 +156,7 @@ class SlidingModeLaw:
         self.integral = [0.0, 0.0]
         self.tau = [0.0, 0.0]  # the last command: the torque filter's state
         self.share = 1.0       # the share of the integral's increment taken last period
+        self.tau_f = [0.0, 0.0]  # |commands|, low-passed with stall_filter (the guard's)
 
     @property
     def limited(self) -> bool:
@@ -186,7 +192,7 @@ class SlidingModeLaw:
         lift = [0.0, 0.0]  # how far the stall guard lifts each side's demand
         if g.stall_brake > 0.0 and xd_a[0] > 0.0 and x_a[0] < g.stall_ratio * xd_a[0]:
             for i in (0, 1):
-                if tau[1 - i] >= lim and tau[i] < -g.stall_brake:
+                if self.tau_f[1 - i] >= g.stall_level * lim and tau[i] < -g.stall_brake:
                     lift[i] = -g.stall_brake - tau[i]
                     tau[i] = -g.stall_brake
         share = 1.0
@@ -204,6 +210,9 @@ class SlidingModeLaw:
                 tau[i] = clip(self.tau[i] + clip(inc, -r, r), -lim, lim)
             share = 1.0 - clip(excess / g.hold_band, 0.0, 1.0)
         self.tau = tau
+        if g.stall_brake > 0.0:
+            a_s = self.T / (g.stall_filter + self.T)
+            self.tau_f = [self.tau_f[i] + a_s * (abs(tau[i]) - self.tau_f[i]) for i in (0, 1)]
         self.share = share
         for i in (0, 1):
             self.integral[i] = clip(self.integral[i] + self.T * rho[i] * share, -g.int_limit,
