@@ -146,6 +146,66 @@ def _layered(p: ProgramBuilder, e: Sig, eps: float) -> Sig:
     return divide(e, r, -10.0, 10.0) + e * r
 
 
+def _stall_guard(p: ProgramBuilder, sg, lim: float, v_hat: Sig, v_d: Sig, taus, cmd_f):
+    """The stall guard (decision, ``SlidingModeLaw``; docs/ftc.md §5): below stall_ratio x v_d
+    (v_d > 0), with one side's |command|, low-passed, at stall_level x tau_max or above, the
+    other side's demand brakes by at most stall_brake. Returns the guarded demands, how far
+    it lifted each (for the graded hold; None without the guard) and the block's own filter
+    states when the caller gave no ``cmd_f`` (None otherwise)."""
+    if sg.stall_brake <= 0.0:
+        return taus, [None, None], None
+    stall_f = None
+    if cmd_f is None:
+        stall_f = [p.state(f"stall_tau_f_{'LR'[i]}", 0.0, lim,
+                           doc="|torque command| low-passed for the stall guard")
+                   for i in (0, 1)]
+        cmd_f = stall_f
+    slow = ((v_d > p.const(0.0)) & (v_hat < v_d * p.const(sg.stall_ratio))).named("stall_slow")
+    guarded, lifts = [], []
+    for i in (0, 1):
+        lifted = maximum(taus[i], -sg.stall_brake)
+        hot = cmd_f[1 - i] >= p.const(sg.stall_level * lim)
+        g_i = select(slow & hot, lifted, taus[i])
+        lifts.append((g_i - taus[i]).named(f"stall_lift_{'LR'[i]}"))
+        guarded.append(g_i)
+    return guarded, lifts, stall_f
+
+
+def _smoothed(p: ProgramBuilder, sg, T: float, lim: float, taus, demand, lifts):
+    """The torque command's low-pass and rate limit (decision, docs/ftc.md §5) and the graded
+    hold's share of the integral's increment (``SlidingModeLaw.step``). ``demand``: per side
+    (u, u / eta); ``lifts``: the stall guard's lift per side (None without it). Returns the
+    commands, the share and "nothing limits" (None, None without the filter)."""
+    if not (sg.torque_filter > 0.0 or sg.torque_step > 0.0):
+        return taus, None, None
+    # the filter's state is the last command, held while the block is not enabled
+    a = T / (sg.torque_filter + T)
+    r = sg.torque_step if sg.torque_step > 0.0 else 2.0 * lim
+    taus = list(taus)
+    excess = []
+    for i in (0, 1):
+        # how far the law's demand lies beyond what is applied: beyond +-tau_max
+        # (|u| - lim, |u / eta| - lim), beyond the rate limit (|inc| - r), or the stall
+        # guard's lift
+        u, tau = demand[i]
+        last = p.state(f"tau_cmd_{'LR'[i]}", -lim, lim, doc="last torque command")
+        inc = (taus[i] - last) * p.const(a) if a < 1.0 else taus[i] - last
+        ex = maximum(maximum(abs(u) - p.const(lim), abs(tau) - p.const(lim)),
+                     abs(inc) - p.const(r))
+        ex = ex if lifts[i] is None else maximum(ex, lifts[i])
+        excess.append(ex.named(f"demand_excess_{'LR'[i]}"))
+        taus[i] = limit(-lim, last + limit(-r, inc, r), lim)
+        last.next(taus[i])
+    beyond = maximum(excess[0], excess[1]).named("demand_excess")
+    # the graded hold (anti-windup, docs/ftc.md §5): the integral takes the share
+    # 1 - min(1, excess / hold_band) of its increment
+    share = (p.const(1.0) - limit(0.0, beyond * p.const(1.0 / sg.hold_band), 1.0)
+             ).named("integral_share")
+    # the whole increment where nothing limits: a plain 32-bit product keeps about
+    # 15 bits of the increment, which the common case does not need to lose
+    return taus, share, (beyond <= p.const(0.0)).named("whole_increment")
+
+
 def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d, w_d, dv, dw,
                        cmd_f=None):
     """The adaptive sliding-mode inner law on (v_x, omega) (``SlidingModeLaw.step``).
@@ -196,54 +256,8 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             tau = divide(u_c, maximum(eta[i], sg.eta_comp_min), -5.0 * lim, 5.0 * lim)
             taus.append(limit(-lim, tau, lim))
             demand.append((u, tau))
-        lifts = [None, None]
-        stall_f = None
-        if sg.stall_brake > 0.0:
-            # the stall guard (decision, ``sliding_mode``; docs/ftc.md §5): below stall_ratio
-            # x v_d (v_d > 0), with one side's command, low-passed, at stall_level x tau_max
-            # or above, the other side brakes by at most stall_brake; how far it lifts the
-            # demand counts in the graded hold
-            if cmd_f is None:
-                stall_f = [p.state(f"stall_tau_f_{'LR'[i]}", 0.0, lim,
-                                   doc="|torque command| low-passed for the stall guard")
-                           for i in (0, 1)]
-                cmd_f = stall_f
-            slow = ((v_d > p.const(0.0)) & (x_hat[3] < v_d * p.const(sg.stall_ratio))
-                    ).named("stall_slow")
-            guarded = []
-            for i in (0, 1):
-                lifted = maximum(taus[i], -sg.stall_brake)
-                hot = cmd_f[1 - i] >= p.const(sg.stall_level * lim)
-                g_i = select(slow & hot, lifted, taus[i])
-                lifts[i] = g_i - taus[i]
-                guarded.append(g_i)
-            taus = guarded
-        share = None
-        if sg.torque_filter > 0.0 or sg.torque_step > 0.0:
-            # the torque command's low-pass and rate limit (decision, docs/ftc.md §5); the
-            # filter's state is the last command, held while the block is not enabled
-            a = T / (sg.torque_filter + T)
-            r = sg.torque_step if sg.torque_step > 0.0 else 2.0 * lim
-            excess = []
-            for i in (0, 1):
-                # how far the law's demand lies beyond what is applied: beyond +-tau_max
-                # (|u| - lim, |u / eta| - lim) or beyond the rate limit (|inc| - r)
-                u, tau = demand[i]
-                last = p.state(f"tau_cmd_{'LR'[i]}", -lim, lim, doc="last torque command")
-                inc = (taus[i] - last) * p.const(a) if a < 1.0 else taus[i] - last
-                ex = maximum(maximum(abs(u) - p.const(lim), abs(tau) - p.const(lim)),
-                             abs(inc) - p.const(r))
-                excess.append(ex if lifts[i] is None else maximum(ex, lifts[i]))
-                taus[i] = limit(-lim, last + limit(-r, inc, r), lim)
-                last.next(taus[i])
-            beyond = maximum(excess[0], excess[1]).named("demand_excess")
-            # the graded hold (anti-windup, docs/ftc.md §5): the integral takes the share
-            # 1 - min(1, excess / hold_band) of its increment
-            share = (p.const(1.0) - limit(0.0, beyond * p.const(1.0 / sg.hold_band), 1.0)
-                     ).named("integral_share")
-            # the whole increment where nothing limits: a plain 32-bit product keeps about
-            # 15 bits of the increment, which the common case does not need to lose
-            whole = beyond <= p.const(0.0)
+        taus, lifts, stall_f = _stall_guard(p, sg, lim, x_hat[3], v_d, taus, cmd_f)
+        taus, share, whole = _smoothed(p, sg, T, lim, taus, demand, lifts)
         if stall_f is not None:
             a_s = T / (sg.stall_filter + T)
             for i in (0, 1):
