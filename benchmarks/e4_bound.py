@@ -19,15 +19,24 @@ Two starts at t0:
   rate and the steady-turn torques of that speed and radius (``hil.sim.truth.steady_turn``).
 
 Both are seeded with the torque command ``ftc`` applied over the horizon (its trace, sampled at
-the knots). Cost: the L_p norm (p = ``--p``) of the feasible-sample errors, a soft max, plus a
-small terminal term (position and heading error at the horizon's end, so the optimum does not
-buy its figure by leaving the vehicle in a hopeless state); reported: the true max. The
-gradient is by forward differences, all perturbations simulated in one batch
-(``hil.sim.truth.BatchedTruthPlant``, the same bits as the scalar plant); L-BFGS-B.
+the knots), or with a previous run's optimum (``--init``, e.g. a coarse-knot run refined on
+finer knots). Cost (``--method minimax``, default): the max itself in epigraph form, minimise
+s subject to e_i <= s at every second feasible sample, plus a small terminal term (position
+and heading error at the horizon's end, so the optimum does not buy its figure by leaving the
+vehicle in a hopeless state), solved by SLSQP; ``--method lbfgs``: L-BFGS-B on an L_p soft max
+(p = ``--p``). Reported: the true max over every feasible 10 ms sample. Gradients and the
+constraint Jacobian are by forward differences, all perturbations simulated in one batch
+(``hil.sim.truth.BatchedTruthPlant``, the same bits as the scalar plant: one batch of ~100
+12-s runs costs ~8 s here). The optimisation stops at the wall budget, not at convergence: the
+figure is the best point found so far.
 
 Run (from the repository root)::
 
-    python -m benchmarks.e4_bound --t0 50 --horizon 12 --knot 0.5 --budget 600 --out e4.json
+    python -m benchmarks.e4_bound --t0 50 --horizon 12 --knot 0.5 --budget 780 \
+        --starts favourable --out fav1.json
+    python -m benchmarks.e4_bound --knot 0.25 --budget 540 --starts favourable \
+        --init fav1.json --out fav2.json
+    python -m benchmarks.e4_bound --knot 0.5 --budget 480 --starts realistic --out real.json
 
 ``--budget`` is the wall-time budget [s] of each start's optimisation; ``--starts`` chooses
 which starts to run (default both).
@@ -295,6 +304,9 @@ def main(argv=None):
     ap.add_argument("--method", choices=("minimax", "lbfgs"), default="minimax",
                     help="SLSQP on the max in epigraph form, or L-BFGS-B on the L_p soft max")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--init", default=None,
+                    help="a previous --out JSON: seed each start with its optimum instead "
+                         "(interpolated onto this run's knots)")
     a = ap.parse_args(argv)
     t_wall = time.perf_counter()
 
@@ -312,8 +324,14 @@ def main(argv=None):
         tc = tau[k0:k0 + prob.N]
         z0 = np.concatenate([np.interp(prob.knots, prob.tk[:-1], tc[:, 0]),
                              np.interp(prob.knots, prob.tk[:-1], tc[:, 1])])
+        if a.init:
+            with open(a.init) as f:
+                prev = json.load(f)["starts"].get(name)
+            if prev is not None:
+                z0 = np.concatenate([np.interp(prob.knots, prev["knots_s"], prev["tau_L_knots"]),
+                                     np.interp(prob.knots, prev["knots_s"], prev["tau_R_knots"])])
         seed_rep = prob.report(z0)
-        print(f"{name}: seed (ftc torques at the knots):", json.dumps(seed_rep))
+        print(f"{name}: seed:", json.dumps(seed_rep))
         if a.method == "minimax":
             z, wall = optimise_minimax(prob, z0, a.budget, a.h)
         else:
