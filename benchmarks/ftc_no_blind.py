@@ -42,14 +42,18 @@ def measure(ctrl_name: str, plant: str, scenario: str, seed: int) -> dict:
     else:
         flags = sorted(c.flag_times)
     i60 = min(int(np.searchsorted(tr.t, 60.0)), len(tr.t) - 1)
-    eta = np.asarray(est["eta_hat"]) if "eta_hat" in est else np.ones((len(tr.t), 2))
-    dh = np.asarray(est["d_hat"]) if "d_hat" in est else np.zeros((len(tr.t), 6))
+
+    def at(key, k, col=None):
+        """An estimate at sample k (rounded), or None for a controller without it."""
+        if key not in est:
+            return None
+        v = np.asarray(est[key])[k]
+        return round(float(v[col]), 3) if col is not None else [round(float(x), 3) for x in v]
     return {"ctrl": ctrl_name, "plant": plant, "sc": scenario, "seed": seed,
             "max_ss": r.metrics["max_pos_err_ss_m"], "rms_ss": r.metrics["rms_pos_err_ss_m"],
             "est_max_1s": float(e[tr.t >= 1.0].max()), "est_max_10s": float(e[tr.t >= 10.0].max()),
-            "eta_60s": [round(float(v), 3) for v in eta[i60]],
-            "eta_end": [round(float(v), 3) for v in eta[-1]],
-            "d_hat_v_60s": round(float(dh[i60][3]), 3), "d_hat_v_end": round(float(dh[-1][3]), 3),
+            "eta_60s": at("eta_hat", i60), "eta_end": at("eta_hat", -1),
+            "d_hat_v_60s": at("d_hat", i60, 3), "d_hat_v_end": at("d_hat", -1, 3),
             "flags": flags, "mode_end": float(np.asarray(est["mode"])[-1]),
             "wall": round(time.perf_counter() - t0, 1)}
 
