@@ -210,13 +210,21 @@ def test_stall_guard_limits_the_inner_brake_at_the_limit():
 
 
 def test_stall_guard_filter_is_the_arming_filter():
-    """The program's stall guard reads the Arming block's low-passed |torque| (programs/ftc.py);
-    the float law keeps its own: the same filter of the same commands, so the two are equal
-    to the last bit on a run that reaches the limit (truth E4's start, at full torque)."""
+    """The stall guard and the arming read one filter: the law's |command| low-passed with
+    the FTC's arm_torque_filter (the program's Arming block keeps it, programs/ftc.py). Checked
+    against the low-pass recomputed from the commands of a run that reaches the limit (truth
+    E4's start, at full torque)."""
     ctrl = make_controller("ftc")
-    run(SCENARIOS["E4"], ctrl, seed=0, plant="truth", duration=3.0)
-    assert ctrl.gains.stall_filter == ctrl.gains.arm_torque_filter
-    assert ctrl.track.law.tau_f == list(ctrl._u_f)
+    res = run(SCENARIOS["E4"], ctrl, seed=0, plant="truth", duration=3.0)
+    g = ctrl.gains
+    assert g.sliding.stall_filter == g.arm_torque_filter
+    T = ctrl.period
+    a = T / (g.arm_torque_filter + T)
+    f = [0.0, 0.0]
+    for u in res.trace.tau_cmd:
+        f = [f[i] + a * (abs(float(u[i])) - f[i]) for i in (0, 1)]
+    assert ctrl._u_f == pytest.approx(f, abs=1e-9)
+    assert ctrl.track.law.tau_f is ctrl._u_f
     assert max(ctrl._u_f) > 30.0
 
 

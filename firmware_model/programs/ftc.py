@@ -213,11 +213,8 @@ def build(params, gains, target=S7_1200, gainset=None, rates=None):
         # the observer's turning moment fed forward into the law's omega-row disturbance
         # (FTCGains.turn_feedforward; FTC.step's d_law)
         d_law_w = d_new[2] + turn_m if turn and gains.turn_feedforward else d_new[2]
-        # the stall guard reads the Arming block's low-passed |torque| of the last scan: the
-        # float law keeps its own (SlidingModeLaw.tau_f), the same filter of the same input
-        if gains.sliding.stall_brake > 0.0 and gains.stall_filter != gains.arm_torque_filter:
-            raise ValueError("the program's stall guard shares the arming's torque filter: "
-                             "stall_filter must equal arm_torque_filter")
+        # the stall guard reads the Arming block's low-passed |torque| of the last scan (the
+        # float law's tau_f, which FTC._u_f reads: FTCGains.sliding)
         tau_l, tau_r = sliding_mode_block(p, params, gains, x_new, (d_new[0], d_law_w),
                                           eta_new, v_d, w_d, dv, dw, cmd_f=arm_u)
         with p.block("Arming", doc="the residual tests are armed once the vehicle has "

@@ -148,18 +148,15 @@ def _layered(p: ProgramBuilder, e: Sig, eps: float) -> Sig:
 
 def _stall_guard(p: ProgramBuilder, sg, lim: float, v_hat: Sig, v_d: Sig, taus, cmd_f):
     """The stall guard (decision, ``SlidingModeLaw``; docs/ftc.md §5): below stall_ratio x v_d
-    (v_d > 0), with one side's |command|, low-passed, at stall_level x tau_max or above, the
-    other side's demand brakes by at most stall_brake. Returns the guarded demands, how far
-    it lifted each (for the graded hold; None without the guard) and the block's own filter
-    states when the caller gave no ``cmd_f`` (None otherwise)."""
+    (v_d > 0), with one side's |command|, low-passed (``cmd_f``, the caller's), at
+    stall_level x tau_max or above, the other side's demand brakes by at most stall_brake.
+    Returns the guarded demands and how far it lifted each (for the graded hold; None
+    without the guard)."""
     if sg.stall_brake <= 0.0:
-        return taus, [None, None], None
-    stall_f = None
+        return taus, [None, None]
     if cmd_f is None:
-        stall_f = [p.state(f"stall_tau_f_{'LR'[i]}", 0.0, lim,
-                           doc="|torque command| low-passed for the stall guard")
-                   for i in (0, 1)]
-        cmd_f = stall_f
+        raise ValueError("sliding_mode_block: the stall guard reads the caller's low-passed "
+                         "|torque command| (cmd_f)")
     slow = ((v_d > p.const(0.0)) & (v_hat < v_d * p.const(sg.stall_ratio))).named("stall_slow")
     guarded, lifts = [], []
     for i in (0, 1):
@@ -168,7 +165,7 @@ def _stall_guard(p: ProgramBuilder, sg, lim: float, v_hat: Sig, v_d: Sig, taus, 
         g_i = select(slow & hot, lifted, taus[i])
         lifts.append((g_i - taus[i]).named(f"stall_lift_{'LR'[i]}"))
         guarded.append(g_i)
-    return guarded, lifts, stall_f
+    return guarded, lifts
 
 
 def _smoothed(p: ProgramBuilder, sg, T: float, lim: float, taus, demand, lifts):
@@ -211,8 +208,8 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
     """The adaptive sliding-mode inner law on (v_x, omega) (``SlidingModeLaw.step``).
 
     ``cmd_f``: the last scan's |torque command| per side, low-passed with the stall guard's
-    ``stall_filter`` (``SlidingModeLaw.tau_f``), when the caller already keeps it (the ftc
-    program's Arming block does, with arm_torque_filter); otherwise the block keeps its own.
+    ``stall_filter`` (``SlidingModeLaw.tau_f``), which the stall guard reads: the ftc
+    program's Arming block keeps it (arm_torque_filter).
     Returns (tau_L, tau_R).
     Equations: MODEL.md §5 (adaptive sliding-mode law), docs/ftc.md §5.
     """
@@ -256,13 +253,8 @@ def sliding_mode_block(p: ProgramBuilder, params, gains, x_hat, d_hat, eta, v_d,
             tau = divide(u_c, maximum(eta[i], sg.eta_comp_min), -5.0 * lim, 5.0 * lim)
             taus.append(limit(-lim, tau, lim))
             demand.append((u, tau))
-        taus, lifts, stall_f = _stall_guard(p, sg, lim, x_hat[3], v_d, taus, cmd_f)
+        taus, lifts = _stall_guard(p, sg, lim, x_hat[3], v_d, taus, cmd_f)
         taus, share, whole = _smoothed(p, sg, T, lim, taus, demand, lifts)
-        if stall_f is not None:
-            a_s = T / (sg.stall_filter + T)
-            for i in (0, 1):
-                stall_f[i].next(limit(0.0, stall_f[i] + (abs(taus[i]) - stall_f[i])
-                                      * p.const(a_s), lim))
         for i in (0, 1):
             taus[i].named(f"tau_{'LR'[i]}")
             step = rho[i] * p.const(T)

@@ -120,6 +120,11 @@ class FTCGains(TrackingGains):
     #: into the sliding-mode law's disturbance on the omega row (docs/ftc.md §3).
     turn_feedforward: bool = True
 
+    @property
+    def sliding(self):
+        """The law's gains, its |command| filter the arming's (``FTC._u_f``)."""
+        return dataclasses.replace(super().sliding, stall_filter=self.arm_torque_filter)
+
 
 @dataclass
 class FTC(Controller):
@@ -191,7 +196,6 @@ class FTC(Controller):
         self.inputs.reset()
         self.armed = False
         self._calm = 0.0
-        self._u_f = [0.0, 0.0]
         self._wheel_hold = [0, 0]
         self._err = math.inf
         self._stuck_n = [0, 0]
@@ -278,6 +282,13 @@ class FTC(Controller):
         self._update_arming(x, ref, u)
         return u
 
+    @property
+    def _u_f(self) -> list[float]:
+        """Each side's |torque command| low-passed with arm_torque_filter: the sliding-mode
+        law's own (``SlidingModeLaw.tau_f``, updated by every law step), which its stall guard
+        reads too; the program's Arming block keeps it as ``arm_torque_L/R``."""
+        return self.track.law.tau_f
+
     def _stop(self, x, d) -> tuple[float, float]:
         """The controlled stop: the sliding-mode law on the last desired (v_d, omega_d),
         decaying to 0 with ``stop_time`` (docs/ftc.md §4, "unobservable pose")."""
@@ -294,9 +305,6 @@ class FTC(Controller):
     def _update_arming(self, x, ref: Reference, u) -> None:
         g = self.gains
         lim = 0.98 * self.params.vehicle.tau_max
-        a = self.period / (g.arm_torque_filter + self.period)
-        for i in (0, 1):
-            self._u_f[i] += a * (abs(u[i]) - self._u_f[i])
         self._err = math.hypot(x[0] - ref.x, x[1] - ref.y)
         calm = (self._err < g.arm_error
                 and self._u_f[0] < lim and self._u_f[1] < lim)

@@ -132,8 +132,9 @@ class SlidingModeGains:
     #: demand lies beyond the clip or the rate limit (0 inside both).
     hold_band: float = 1.0
     #: The stall guard (module docstring): below stall_ratio x v_d, with one side's |command|,
-    #: low-passed with stall_filter [s], at stall_level x tau_max or above, the other side's
-    #: demand is at least -stall_brake [N m] (0: no guard).
+    #: low-passed with stall_filter [s] (``tau_f``), at stall_level x tau_max or above, the
+    #: other side's demand is at least -stall_brake [N m] (0: no guard). ``FTCGains`` sets
+    #: stall_filter to its arm_torque_filter: the FTC's arming reads the same ``tau_f``.
     stall_ratio: float = 0.8
     stall_brake: float = 0.0
     stall_filter: float = 0.2
@@ -156,7 +157,9 @@ class SlidingModeLaw:
         self.integral = [0.0, 0.0]
         self.tau = [0.0, 0.0]  # the last command: the torque filter's state
         self.share = 1.0       # the share of the integral's increment taken last period
-        self.tau_f = [0.0, 0.0]  # |commands|, low-passed with stall_filter (the guard's)
+        #: |commands|, low-passed with stall_filter: what the stall guard reads, and the FTC's
+        #: arming (``FTC._u_f``)
+        self.tau_f = [0.0, 0.0]
 
     @property
     def limited(self) -> bool:
@@ -210,9 +213,8 @@ class SlidingModeLaw:
                 tau[i] = clip(self.tau[i] + clip(inc, -r, r), -lim, lim)
             share = 1.0 - clip(excess / g.hold_band, 0.0, 1.0)
         self.tau = tau
-        if g.stall_brake > 0.0:
-            a_s = self.T / (g.stall_filter + self.T)
-            self.tau_f = [self.tau_f[i] + a_s * (abs(tau[i]) - self.tau_f[i]) for i in (0, 1)]
+        a_s = self.T / (g.stall_filter + self.T)
+        self.tau_f = [self.tau_f[i] + a_s * (abs(tau[i]) - self.tau_f[i]) for i in (0, 1)]
         self.share = share
         for i in (0, 1):
             self.integral[i] = clip(self.integral[i] + self.T * rho[i] * share, -g.int_limit,

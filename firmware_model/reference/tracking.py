@@ -58,13 +58,12 @@ class TrackingGains:
     torque_filter: float = 0.03
     torque_step: float = 8.0
     #: The stall guard (decision, docs/ftc.md §5, "The stall guard"; ``sliding_mode``): below
-    #: stall_ratio x v_d, with one side's command (low-passed with stall_filter) at
-    #: stall_level x tau_max or above, the other side brakes by at most stall_brake [N m].
-    #: Not tuned: it acts only at the torque limit, which the tuning
+    #: stall_ratio x v_d, with one side's |command| (low-passed over 0.2 s, ``FTCGains``: its
+    #: arm_torque_filter) at stall_level x tau_max or above, the other side brakes by at most
+    #: stall_brake [N m]. Not tuned: it acts only at the torque limit, which the tuning
     #: scenarios (E1, E2 on the design plant) do not reach in their steady window.
     stall_ratio: float = 0.8
     stall_brake: float = 5.0
-    stall_filter: float = 0.2
     stall_level: float = 0.98
 
     #: Bounds of the tuning search. Decision (cascade rule): the kinematic loop acts on the
@@ -86,7 +85,7 @@ class TrackingGains:
                                 k_c3=self.k_c3, eps_s=self.eps_s,
                                 torque_filter=self.torque_filter, torque_step=self.torque_step,
                                 stall_ratio=self.stall_ratio, stall_brake=self.stall_brake,
-                                stall_filter=self.stall_filter, stall_level=self.stall_level)
+                                stall_level=self.stall_level)
 
 
 class TrackingLaw:
